@@ -1,0 +1,62 @@
+// SPDX-License-Identifier: Apache-2.0
+/// @file
+/// @brief The headset encoder E (paper §5.1) run by ONNX Runtime, and the regressor z = A mu_y + b.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "hmdtrack/model_package.hpp"
+
+namespace hmdtrack {
+
+/// @brief How the encoder runs.
+struct EncoderOptions {
+  int intra_op_threads = 0;  ///< 0: ONNX Runtime's default (one per physical core)
+  bool int8 = false;         ///< use the package's statically quantized encoder
+};
+
+/// @brief One ONNX Runtime session over preallocated input and output tensors: the caller writes
+/// the inputs in place (input()), run() fills mu() and log_sigma(). Nothing is allocated per run.
+class Encoder {
+ public:
+  Encoder(const ModelPackage& package, const EncoderOptions& options = {});
+  ~Encoder();
+  Encoder(const Encoder&) = delete;
+  Encoder& operator=(const Encoder&) = delete;
+
+  /// The [1, 1, H, W] input tensor of `role`, to be written before run().
+  float* input(CameraRole role);
+  std::size_t input_size(CameraRole role) const;
+  void run();
+  const float* mu() const;
+  const float* log_sigma() const;
+  int y_dim() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// @brief z = A y + b, the linear map A_{y→z} of eq. 9 with its bias.
+class Regressor {
+ public:
+  /// @param A row-major [z_dim, y_dim]
+  Regressor(std::vector<float> A, std::vector<float> b, int y_dim);
+  explicit Regressor(const ModelPackage& package);
+
+  void apply(const float* y, float* z) const;
+  int y_dim() const { return y_dim_; }
+  int z_dim() const { return static_cast<int>(b_.size()); }
+
+ private:
+  std::vector<float> A_;
+  std::vector<float> b_;
+  int y_dim_;
+};
+
+/// @brief Version string of the ONNX Runtime library in use (not of the headers built against).
+std::string onnxruntime_version();
+
+}  // namespace hmdtrack

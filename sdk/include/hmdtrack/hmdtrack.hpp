@@ -1,0 +1,15 @@
+// SPDX-License-Identifier: Apache-2.0
+/// @file
+/// @brief Everything in the public C++ API.
+#pragma once
+
+#include "hmdtrack/encoder.hpp"
+#include "hmdtrack/error.hpp"
+#include "hmdtrack/image.hpp"
+#include "hmdtrack/model_package.hpp"
+#include "hmdtrack/preprocess.hpp"
+#include "hmdtrack/recording.hpp"
+#include "hmdtrack/sync.hpp"
+#include "hmdtrack/tracker.hpp"
+#include "hmdtrack/types.hpp"
+#include "hmdtrack/version.hpp"

@@ -1,0 +1,52 @@
+// SPDX-License-Identifier: Apache-2.0
+/// @file
+/// @brief Camera image → encoder input tensor: crop, resize, normalize, written in place.
+#pragma once
+
+#include <optional>
+#include <vector>
+
+#include "hmdtrack/image.hpp"
+#include "hmdtrack/model_package.hpp"
+
+namespace hmdtrack {
+
+/// @brief A rectangle in source pixels.
+struct CropBox {
+  int x = 0;
+  int y = 0;
+  int width = 0;
+  int height = 0;
+};
+
+/// @brief Prepares one camera's images for one encoder input. All buffers are sized at
+/// construction; run() allocates nothing.
+///
+/// The crop is normalized as the manifest says, then resized to the input size in float with area
+/// averaging when shrinking (no aliasing of sensor noise) and bilinear interpolation otherwise.
+class Preprocessor {
+ public:
+  /// @param crop  the box to take; the whole image when empty. Must lie inside the image.
+  Preprocessor(const ModelInput& input, int source_width, int source_height, PixelFormat source_format,
+               std::optional<CropBox> crop = std::nullopt);
+
+  /// Writes input.height × input.width floats (row-major) to `out`.
+  void run(const ImageView& source, float* out);
+
+  const CropBox& crop() const { return crop_; }
+  int output_width() const { return out_width_; }
+  int output_height() const { return out_height_; }
+
+ private:
+  CropBox crop_;
+  int source_width_;
+  int source_height_;
+  PixelFormat source_format_;
+  int out_width_;
+  int out_height_;
+  double alpha_;  // x = alpha * p + beta
+  double beta_;
+  std::vector<float> scaled_;  // the crop, normalized, before resizing
+};
+
+}  // namespace hmdtrack

@@ -1,0 +1,113 @@
+// SPDX-License-Identifier: Apache-2.0
+/// @file
+/// @brief Recordings in the EuRoC/ASL layout plus hmdtrack.yaml and groundtruth/
+/// (docs/recording-format.md). The one reader and the one writer of the project.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "hmdtrack/image.hpp"
+#include "hmdtrack/types.hpp"
+
+namespace hmdtrack {
+
+/// @brief What `mav0/camN/sensor.yaml` says about one camera.
+struct CameraInfo {
+  std::string name;  ///< folder name under mav0/, e.g. "cam0"
+  CameraRole role = CameraRole::mouth;
+  int width = 0;
+  int height = 0;
+  PixelFormat format = PixelFormat::gray8;
+  double rate_hz = 0.0;
+  std::string camera_model = "pinhole";
+  std::array<double, 4> intrinsics{};  ///< fu, fv, cu, cv (pixels)
+  std::string distortion_model = "radial-tangential";
+  std::vector<double> distortion;      ///< k1, k2, p1, p2 for radial-tangential
+  std::array<double, 16> T_BS{1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};  ///< row-major, body←sensor
+};
+
+/// @brief What `hmdtrack.yaml` says about the whole recording.
+struct RecordingInfo {
+  int format_version = 1;
+  std::string domain = "real";  ///< "real" or "synthetic" (paper §5.1: H^R or H^S)
+  std::string headset_id;
+  std::vector<std::string> groundtruth;  ///< tables present under groundtruth/, e.g. "z"
+  /// Free-form provenance (simulator seed, identity, tool versions), kept as strings.
+  std::map<std::string, std::string> metadata;
+};
+
+/// @brief One row of a camera's data.csv.
+struct FrameEntry {
+  Timestamp timestamp = 0;
+  std::string filename;
+};
+
+/// @brief A numeric table from groundtruth/NAME.csv: a timestamp column and named value columns.
+struct GroundTruthTable {
+  std::vector<std::string> columns;  ///< value columns (without the timestamp)
+  std::vector<Timestamp> timestamps;
+  std::vector<double> values;  ///< row-major, timestamps.size() × columns.size()
+};
+
+/// @brief Reads and validates a recording. Opening checks hmdtrack.yaml, every sensor.yaml and
+/// data.csv (rows, strictly increasing timestamps, each image file present); images are decoded and
+/// checked against sensor.yaml when read. Every error names the file, the line or field, and what
+/// was expected.
+class RecordingReader {
+ public:
+  explicit RecordingReader(const std::filesystem::path& root);
+
+  const std::filesystem::path& root() const { return root_; }
+  const RecordingInfo& info() const { return info_; }
+  /// Cameras in folder order (cam0, cam1, ...).
+  const std::vector<CameraInfo>& cameras() const { return cameras_; }
+  const std::vector<FrameEntry>& frames(std::size_t camera) const;
+  /// Index of the camera with this role; throws if the recording has none.
+  std::size_t camera_for_role(CameraRole role) const;
+
+  /// Decodes frame `index` of `camera` into `out` (reallocating only if its size differs).
+  void read_image(std::size_t camera, std::size_t index, Image& out) const;
+  /// Path of the image file of frame `index` of `camera`.
+  std::filesystem::path image_path(std::size_t camera, std::size_t index) const;
+
+  bool has_groundtruth(const std::string& name) const;
+  GroundTruthTable read_groundtruth(const std::string& name) const;
+
+ private:
+  std::filesystem::path root_;
+  RecordingInfo info_;
+  std::vector<CameraInfo> cameras_;
+  std::vector<std::vector<FrameEntry>> frames_;
+};
+
+/// @brief Writes a recording. Cameras are declared first, then frames are appended in increasing
+/// timestamp order per camera; `close()` (or the destructor) finishes data.csv files. Refuses to
+/// write into a folder that already holds a recording.
+class RecordingWriter {
+ public:
+  RecordingWriter(const std::filesystem::path& root, RecordingInfo info);
+  ~RecordingWriter();
+  RecordingWriter(const RecordingWriter&) = delete;
+  RecordingWriter& operator=(const RecordingWriter&) = delete;
+
+  /// Declares a camera; its name is chosen as camN. Returns its index.
+  std::size_t add_camera(CameraInfo camera);
+  /// Writes one frame as a PNG; the image must match the camera's size and format.
+  void write_frame(std::size_t camera, Timestamp timestamp, const ImageView& image);
+  /// Writes groundtruth/NAME.csv and lists NAME in hmdtrack.yaml.
+  void write_groundtruth(const std::string& name, const GroundTruthTable& table);
+  /// Flushes everything; further writes throw.
+  void close();
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace hmdtrack

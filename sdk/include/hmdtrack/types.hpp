@@ -1,0 +1,36 @@
+// SPDX-License-Identifier: Apache-2.0
+/// @file
+/// @brief Vocabulary shared by every part: camera roles, pixel formats, timestamps.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <string_view>
+
+namespace hmdtrack {
+
+/// @brief Nanoseconds on one monotonic clock (ARCHITECTURE.md, "Time").
+using Timestamp = std::int64_t;
+
+/// @brief Which part of the face a headset camera sees (paper §5.1: H_t^m, H_t^l, H_t^r).
+enum class CameraRole : std::uint8_t { mouth = 0, eye_left = 1, eye_right = 2 };
+
+inline constexpr std::array<CameraRole, 3> kAllRoles = {CameraRole::mouth, CameraRole::eye_left,
+                                                        CameraRole::eye_right};
+
+/// @brief "mouth", "eye_left", "eye_right".
+std::string_view to_string(CameraRole role);
+/// @brief Inverse of to_string; empty for an unknown name.
+std::optional<CameraRole> role_from_string(std::string_view name);
+
+/// @brief Pixel layout of a camera image.
+enum class PixelFormat : std::uint8_t { gray8 = 0, gray16 = 1 };
+
+std::string_view to_string(PixelFormat format);
+std::optional<PixelFormat> pixel_format_from_string(std::string_view name);
+/// @brief Bytes per pixel.
+int bytes_per_pixel(PixelFormat format);
+
+}  // namespace hmdtrack

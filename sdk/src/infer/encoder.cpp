@@ -1,0 +1,157 @@
+// SPDX-License-Identifier: Apache-2.0
+#include <array>
+#include <mutex>
+
+#include "hmdtrack/encoder.hpp"
+#include "hmdtrack/error.hpp"
+#include "infer/ort.hpp"
+
+namespace hmdtrack {
+namespace detail {
+
+Ort::Env& ort_env() {
+  static std::once_flag once;
+  static Ort::Env* env = nullptr;
+  std::call_once(once, [] {
+    const OrtApi* api = OrtGetApiBase()->GetApi(ORT_API_VERSION);
+    if (api == nullptr) {
+      throw Error(std::string("ONNX Runtime ") + OrtGetApiBase()->GetVersionString() + " does not provide C API version " +
+                  std::to_string(ORT_API_VERSION) + " that hmdtrack was built with; use a newer onnxruntime library");
+    }
+    Ort::InitApi(api);
+    env = new Ort::Env(ORT_LOGGING_LEVEL_WARNING, "hmdtrack");  // lives as long as the process
+  });
+  if (env == nullptr) throw Error("ONNX Runtime could not be initialized");
+  return *env;
+}
+
+}  // namespace detail
+
+std::string onnxruntime_version() { return OrtGetApiBase()->GetVersionString(); }
+
+namespace {
+
+std::string shape_string(const std::vector<int64_t>& shape) {
+  std::string s = "[";
+  for (std::size_t i = 0; i < shape.size(); ++i) s += (i ? ", " : "") + std::to_string(shape[i]);
+  return s + "]";
+}
+
+}  // namespace
+
+struct Encoder::Impl {
+  std::string path;
+  Ort::Session session{nullptr};
+  Ort::MemoryInfo memory{nullptr};
+  std::array<std::vector<float>, 3> inputs;
+  std::vector<float> mu;
+  std::vector<float> log_sigma;
+  std::vector<std::string> input_names;  // in role order
+  std::vector<const char*> input_name_ptrs;
+  std::array<std::string, 2> output_names;
+  std::array<const char*, 2> output_name_ptrs{};
+  std::vector<Ort::Value> input_values;
+  std::vector<Ort::Value> output_values;
+  int y_dim = 0;
+
+  [[noreturn]] void fail(const std::string& message) const { throw Error(path + ": " + message); }
+};
+
+Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : impl_(std::make_unique<Impl>()) {
+  Impl& d = *impl_;
+  const ModelManifest& m = package.manifest();
+  d.path = package.encoder_path(options.int8).string();
+  d.y_dim = m.y_dim;
+  try {
+    Ort::Env& env = detail::ort_env();
+    d.memory = Ort::MemoryInfo::CreateCpu(OrtArenaAllocator, OrtMemTypeDefault);
+    Ort::SessionOptions so;
+    if (options.intra_op_threads > 0) so.SetIntraOpNumThreads(options.intra_op_threads);
+    so.SetInterOpNumThreads(1);
+    so.SetGraphOptimizationLevel(GraphOptimizationLevel::ORT_ENABLE_ALL);
+    d.session = Ort::Session(env, d.path.c_str(), so);
+
+    // The graph must take exactly the manifest's inputs, each [N, 1, H, W] with N = 1 or dynamic.
+    const std::size_t n_inputs = d.session.GetInputCount();
+    if (n_inputs != m.inputs.size()) {
+      d.fail("the encoder has " + std::to_string(n_inputs) + " inputs, manifest.json lists " + std::to_string(m.inputs.size()));
+    }
+    Ort::AllocatorWithDefaultOptions allocator;
+    for (std::size_t i = 0; i < n_inputs; ++i) {
+      const std::string name = d.session.GetInputNameAllocated(i, allocator).get();
+      auto it = std::find_if(m.inputs.begin(), m.inputs.end(), [&](const ModelInput& in) { return in.name == name; });
+      if (it == m.inputs.end()) d.fail("graph input '" + name + "' is not in manifest.json's 'inputs'");
+      const std::vector<int64_t> shape = d.session.GetInputTypeInfo(i).GetTensorTypeAndShapeInfo().GetShape();
+      const bool ok = shape.size() == 4 && (shape[0] == 1 || shape[0] < 0) && shape[1] == 1 && shape[2] == it->height && shape[3] == it->width;
+      if (!ok) {
+        d.fail("graph input '" + name + "' has shape " + shape_string(shape) + ", manifest.json says [1, 1, " + std::to_string(it->height) +
+               ", " + std::to_string(it->width) + "]");
+      }
+    }
+    std::vector<std::string> outputs;
+    for (std::size_t i = 0; i < d.session.GetOutputCount(); ++i) outputs.emplace_back(d.session.GetOutputNameAllocated(i, allocator).get());
+    d.output_names = {m.mu_output, m.log_sigma_output};
+    for (const std::string& want : d.output_names) {
+      if (std::find(outputs.begin(), outputs.end(), want) == outputs.end()) d.fail("the encoder has no output '" + want + "' (manifest.json encoder.outputs)");
+    }
+
+    const std::array<int64_t, 2> out_shape{1, m.y_dim};
+    d.mu.assign(static_cast<std::size_t>(m.y_dim), 0.0f);
+    d.log_sigma.assign(static_cast<std::size_t>(m.y_dim), 0.0f);
+    for (const ModelInput& in : m.inputs) {
+      const auto r = static_cast<std::size_t>(in.role);
+      d.inputs[r].assign(static_cast<std::size_t>(in.width) * static_cast<std::size_t>(in.height), 0.0f);
+      const std::array<int64_t, 4> shape{1, 1, in.height, in.width};
+      d.input_names.push_back(in.name);
+      d.input_values.push_back(Ort::Value::CreateTensor<float>(d.memory, d.inputs[r].data(), d.inputs[r].size(), shape.data(), shape.size()));
+    }
+    for (const std::string& n : d.input_names) d.input_name_ptrs.push_back(n.c_str());
+    d.output_name_ptrs = {d.output_names[0].c_str(), d.output_names[1].c_str()};
+    d.output_values.push_back(Ort::Value::CreateTensor<float>(d.memory, d.mu.data(), d.mu.size(), out_shape.data(), out_shape.size()));
+    d.output_values.push_back(Ort::Value::CreateTensor<float>(d.memory, d.log_sigma.data(), d.log_sigma.size(), out_shape.data(), out_shape.size()));
+  } catch (const Ort::Exception& e) {
+    d.fail(std::string("ONNX Runtime: ") + e.what());
+  }
+}
+
+Encoder::~Encoder() = default;
+
+float* Encoder::input(CameraRole role) { return impl_->inputs[static_cast<std::size_t>(role)].data(); }
+std::size_t Encoder::input_size(CameraRole role) const { return impl_->inputs[static_cast<std::size_t>(role)].size(); }
+
+void Encoder::run() {
+  Impl& d = *impl_;
+  try {
+    // Outputs are bound to our buffers; ONNX Runtime writes mu_y and log sigma_y in place.
+    d.session.Run(Ort::RunOptions{nullptr}, d.input_name_ptrs.data(), d.input_values.data(), d.input_values.size(),
+                  d.output_name_ptrs.data(), d.output_values.data(), d.output_values.size());
+  } catch (const Ort::Exception& e) {
+    d.fail(std::string("ONNX Runtime run failed: ") + e.what());
+  }
+}
+
+const float* Encoder::mu() const { return impl_->mu.data(); }
+const float* Encoder::log_sigma() const { return impl_->log_sigma.data(); }
+int Encoder::y_dim() const { return impl_->y_dim; }
+
+Regressor::Regressor(std::vector<float> A, std::vector<float> b, int y_dim) : A_(std::move(A)), b_(std::move(b)), y_dim_(y_dim) {
+  if (y_dim < 1 || A_.size() != b_.size() * static_cast<std::size_t>(y_dim)) {
+    throw Error("Regressor: A must be [z, y] = [" + std::to_string(b_.size()) + ", " + std::to_string(y_dim) + "], got " +
+                std::to_string(A_.size()) + " values");
+  }
+}
+
+Regressor::Regressor(const ModelPackage& package) : Regressor(package.A(), package.b(), package.manifest().y_dim) {}
+
+void Regressor::apply(const float* y, float* z) const {
+  // z = A y + b (eq. 9's A_{y→z}); accumulate in double: 256-term dot products in float lose ~1e-6.
+  const std::size_t ny = static_cast<std::size_t>(y_dim_);
+  for (std::size_t i = 0; i < b_.size(); ++i) {
+    const float* row = A_.data() + i * ny;
+    double acc = b_[i];
+    for (std::size_t j = 0; j < ny; ++j) acc += static_cast<double>(row[j]) * y[j];
+    z[i] = static_cast<float>(acc);
+  }
+}
+
+}  // namespace hmdtrack

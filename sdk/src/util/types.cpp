@@ -1,0 +1,50 @@
+// SPDX-License-Identifier: Apache-2.0
+#include "hmdtrack/image.hpp"
+#include "hmdtrack/types.hpp"
+#include "hmdtrack/version.hpp"
+
+namespace hmdtrack {
+
+std::string_view to_string(CameraRole role) {
+  switch (role) {
+    case CameraRole::mouth: return "mouth";
+    case CameraRole::eye_left: return "eye_left";
+    case CameraRole::eye_right: return "eye_right";
+  }
+  return "unknown";
+}
+
+std::optional<CameraRole> role_from_string(std::string_view name) {
+  for (CameraRole role : kAllRoles) {
+    if (to_string(role) == name) return role;
+  }
+  return std::nullopt;
+}
+
+std::string_view to_string(PixelFormat format) {
+  switch (format) {
+    case PixelFormat::gray8: return "gray8";
+    case PixelFormat::gray16: return "gray16";
+  }
+  return "unknown";
+}
+
+std::optional<PixelFormat> pixel_format_from_string(std::string_view name) {
+  if (name == "gray8") return PixelFormat::gray8;
+  if (name == "gray16") return PixelFormat::gray16;
+  return std::nullopt;
+}
+
+int bytes_per_pixel(PixelFormat format) { return format == PixelFormat::gray16 ? 2 : 1; }
+
+void Image::reset(int width, int height, PixelFormat format) {
+  width_ = width;
+  height_ = height;
+  format_ = format;
+  pixels_.resize(static_cast<std::size_t>(width) * static_cast<std::size_t>(height) *
+                 static_cast<std::size_t>(bytes_per_pixel(format)));
+}
+
+std::string version() { return HMDTRACK_VERSION; }
+
+}  // namespace hmdtrack
