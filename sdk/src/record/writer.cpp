@@ -30,24 +30,31 @@ std::string shortest(double v) {
   return std::string(buffer, end);
 }
 
+// Numbers as their shortest exact text (86.4, not 86.400000000000006).
+template <typename Range>
+std::vector<std::string> shortest_all(const Range& values) {
+  std::vector<std::string> out;
+  for (double v : values) out.push_back(shortest(v));
+  return out;
+}
+
 std::string sensor_yaml(const CameraInfo& cam) {
   YAML::Emitter e;
-  e.SetDoublePrecision(17);
   e << YAML::Comment("hmdtrack camera (EuRoC sensor.yaml layout)");
   e << YAML::BeginMap;
   e << YAML::Key << "sensor_type" << YAML::Value << "camera";
   e << YAML::Key << "role" << YAML::Value << std::string(to_string(cam.role));
   e << YAML::Key << "T_BS" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "cols" << YAML::Value << 4 << YAML::Key << "rows" << YAML::Value << 4;
-  e << YAML::Key << "data" << YAML::Value << YAML::Flow << std::vector<double>(cam.T_BS.begin(), cam.T_BS.end());
+  e << YAML::Key << "data" << YAML::Value << YAML::Flow << shortest_all(cam.T_BS);
   e << YAML::EndMap;
-  e << YAML::Key << "rate_hz" << YAML::Value << cam.rate_hz;
+  e << YAML::Key << "rate_hz" << YAML::Value << shortest(cam.rate_hz);
   e << YAML::Key << "resolution" << YAML::Value << YAML::Flow << std::vector<int>{cam.width, cam.height};
   e << YAML::Key << "pixel_format" << YAML::Value << std::string(to_string(cam.format));
   e << YAML::Key << "camera_model" << YAML::Value << cam.camera_model;
-  e << YAML::Key << "intrinsics" << YAML::Value << YAML::Flow << std::vector<double>(cam.intrinsics.begin(), cam.intrinsics.end());
+  e << YAML::Key << "intrinsics" << YAML::Value << YAML::Flow << shortest_all(cam.intrinsics);
   e << YAML::Key << "distortion_model" << YAML::Value << cam.distortion_model;
-  e << YAML::Key << "distortion_coefficients" << YAML::Value << YAML::Flow << cam.distortion;
+  e << YAML::Key << "distortion_coefficients" << YAML::Value << YAML::Flow << shortest_all(cam.distortion);
   e << YAML::EndMap;
   return std::string(e.c_str()) + "\n";
 }

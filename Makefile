@@ -1,0 +1,100 @@
+# SPDX-License-Identifier: Apache-2.0
+# The two commands of the README: `make demo` and `make test`. Each does all set-up it needs on a
+# fresh Debian 12 machine (system packages, .venv, ONNX Runtime SDK, the build), and skips what is
+# already done.
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+VENV      := .venv
+PY        := $(VENV)/bin/python
+PIP       := $(PY) -m pip --disable-pip-version-check -q
+ORT_ROOT  := $(CURDIR)/.deps/onnxruntime
+BUILD     := build
+JOBS      ?= $(shell nproc)
+export ONNXRUNTIME_ROOT ?= $(ORT_ROOT)
+
+# Debian packages. The runtime set builds and runs the SDK; PyTorch (python3-torch, CPU, with
+# OpenBLAS so it does not fall back to the reference BLAS) is only for models/ and the tests.
+APT_RUNTIME := cmake ninja-build g++ make pkg-config libssl-dev libyaml-cpp-dev \
+  libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev libgtest-dev \
+  python3 python3-venv python3-dev
+APT_MODELS  := python3-torch libopenblas0
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
+SOURCES := $(shell find sdk bindings models/hmdtrack_models cmake -type f \( -name '*.cpp' -o -name '*.hpp' -o -name '*.py' -o -name 'CMakeLists.txt' -o -name '*.cmake' \) 2>/dev/null) CMakeLists.txt pyproject.toml
+
+.PHONY: help setup setup-runtime demo test test-cpp test-python test-asan lint clean
+
+help:
+	@echo "make demo       track the bundled recording with the bundled model (does all set-up)"
+	@echo "make test       the whole test suite: C++ (ctest) and Python (pytest), and lint"
+	@echo "make test-asan  the C++ tests under AddressSanitizer + UndefinedBehaviorSanitizer"
+	@echo "make setup      only the set-up (idempotent)"
+
+# --- set-up ---------------------------------------------------------------------------------------
+.deps/apt-%.stamp:
+	@mkdir -p .deps
+	@pkgs="$(if $(filter models,$*),$(APT_MODELS),$(APT_RUNTIME))"; \
+	missing=$$(for p in $$pkgs; do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q '^install ok installed' || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  echo "apt-get install:" $$missing; \
+	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends $$missing; \
+	fi
+	@touch $@
+
+$(VENV)/.stamp-venv: .deps/apt-runtime.stamp
+	@# --system-site-packages: Debian's python3-torch is visible inside the venv.
+	[ -x $(PY) ] || /usr/bin/python3 -m venv --system-site-packages $(VENV)
+	$(PIP) install pip==24.3.1
+	@touch $@
+
+$(VENV)/.stamp-runtime: $(VENV)/.stamp-venv requirements/runtime.txt requirements/build.txt
+	$(PIP) install -r requirements/runtime.txt -r requirements/build.txt
+	@touch $@
+
+$(VENV)/.stamp-dev: $(VENV)/.stamp-runtime requirements/dev.txt .deps/apt-models.stamp
+	$(PIP) install -r requirements/dev.txt
+	@touch $@
+
+$(ORT_ROOT)/include/onnxruntime_c_api.h: $(VENV)/.stamp-runtime scripts/fetch-onnxruntime.sh
+	scripts/fetch-onnxruntime.sh $(PY) $(ORT_ROOT)
+	@touch $@
+
+$(VENV)/.stamp-hmdtrack: $(VENV)/.stamp-runtime $(ORT_ROOT)/include/onnxruntime_c_api.h $(SOURCES)
+	@echo "building and installing the hmdtrack Python package (C++ core included)"
+	$(PIP) install --no-build-isolation --no-deps .
+	@touch $@
+
+setup-runtime: $(VENV)/.stamp-hmdtrack
+setup: setup-runtime $(VENV)/.stamp-dev
+
+# --- the two commands -----------------------------------------------------------------------------
+demo: setup-runtime
+	$(VENV)/bin/hmdtrack --version
+	$(VENV)/bin/hmdtrack run --recording tests/fixtures/pattern-real --model models/default
+
+test: setup lint test-cpp test-python
+
+# --- parts ----------------------------------------------------------------------------------------
+$(BUILD)/cpp/build.ninja: CMakeLists.txt $(ORT_ROOT)/include/onnxruntime_c_api.h
+	cmake -S . -B $(BUILD)/cpp -G Ninja -DCMAKE_BUILD_TYPE=Release -DONNXRUNTIME_ROOT=$(ONNXRUNTIME_ROOT)
+
+test-cpp: $(BUILD)/cpp/build.ninja
+	cmake --build $(BUILD)/cpp -j $(JOBS)
+	ctest --test-dir $(BUILD)/cpp --output-on-failure -j $(JOBS)
+
+test-python: setup
+	$(PY) -m pytest -q
+
+lint: $(VENV)/.stamp-dev
+	$(VENV)/bin/ruff check .
+
+test-asan: setup
+	cmake -S . -B $(BUILD)/asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DONNXRUNTIME_ROOT=$(ONNXRUNTIME_ROOT) \
+	  -DHMDTRACK_SANITIZE="address;undefined"
+	cmake --build $(BUILD)/asan -j $(JOBS)
+	ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+	  ctest --test-dir $(BUILD)/asan --output-on-failure -j $(JOBS)
+
+clean:
+	rm -rf $(BUILD)

@@ -1,0 +1,295 @@
+// SPDX-License-Identifier: Apache-2.0
+// hmdtrack._core: the C++ core for Python. Arrays cross as numpy arrays; the GIL is released while
+// the core works (decoding, inference), and nothing touches Python objects while it is released.
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/array.h>
+#include <nanobind/stl/filesystem.h>
+#include <nanobind/stl/map.h>
+#include <nanobind/stl/optional.h>
+#include <nanobind/stl/pair.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/tuple.h>
+#include <nanobind/stl/vector.h>
+
+#include <cstring>
+
+#include "hmdtrack/hmdtrack.hpp"
+
+namespace nb = nanobind;
+using namespace nb::literals;
+using namespace hmdtrack;
+
+namespace {
+
+CameraRole role_arg(const std::string& name) {
+  auto role = role_from_string(name);
+  if (!role) throw Error("unknown camera role '" + name + "' (expected mouth, eye_left or eye_right)");
+  return *role;
+}
+
+PixelFormat format_arg(const std::string& name) {
+  auto format = pixel_format_from_string(name);
+  if (!format) throw Error("unknown pixel format '" + name + "' (expected gray8 or gray16)");
+  return *format;
+}
+
+/// A numpy array that owns `values` (moved, not copied).
+template <typename T>
+nb::ndarray<nb::numpy, T> to_numpy(std::vector<T>&& values, std::initializer_list<size_t> shape) {
+  auto* owned = new std::vector<T>(std::move(values));
+  nb::capsule owner(owned, [](void* p) noexcept { delete static_cast<std::vector<T>*>(p); });
+  return nb::ndarray<nb::numpy, T>(owned->data(), shape, owner);
+}
+
+template <typename T>
+nb::ndarray<nb::numpy, T> to_numpy(std::vector<T>&& values) {
+  const size_t n = values.size();
+  return to_numpy(std::move(values), {n});
+}
+
+using GrayArray = nb::ndarray<nb::ndim<2>, nb::device::cpu>;
+
+ImageView view_of(const GrayArray& a) {
+  ImageView v;
+  if (a.dtype() == nb::dtype<std::uint8_t>()) {
+    v.format = PixelFormat::gray8;
+  } else if (a.dtype() == nb::dtype<std::uint16_t>()) {
+    v.format = PixelFormat::gray16;
+  } else {
+    throw Error("image must be a 2-D uint8 (gray8) or uint16 (gray16) array");
+  }
+  const int bpp = bytes_per_pixel(v.format);
+  if (a.stride(1) != 1) throw Error("image rows must be contiguous (use numpy.ascontiguousarray)");
+  v.data = static_cast<const std::uint8_t*>(a.data());
+  v.height = static_cast<int>(a.shape(0));
+  v.width = static_cast<int>(a.shape(1));
+  v.stride = static_cast<std::ptrdiff_t>(a.stride(0)) * bpp;
+  return v;
+}
+
+nb::object image_to_numpy(Image&& img) {
+  const size_t h = static_cast<size_t>(img.height()), w = static_cast<size_t>(img.width());
+  if (img.format() == PixelFormat::gray16) {
+    std::vector<std::uint16_t> px(h * w);
+    std::memcpy(px.data(), img.data(), img.size_bytes());
+    return nb::cast(to_numpy(std::move(px), {h, w}));
+  }
+  std::vector<std::uint8_t> px(img.data(), img.data() + img.size_bytes());
+  return nb::cast(to_numpy(std::move(px), {h, w}));
+}
+
+nb::dict sync_stats_dict(const SyncStats& s) {
+  nb::dict d;
+  d["sets"] = s.sets;
+  d["pushed"] = s.pushed;
+  d["unmatched"] = s.unmatched;
+  d["out_of_order"] = s.out_of_order;
+  d["flushed"] = s.flushed;
+  d["max_abs_skew_ns"] = s.max_abs_skew_ns;
+  return d;
+}
+
+nb::dict input_dict(const ModelInput& in) {
+  nb::dict d;
+  d["role"] = std::string(to_string(in.role));
+  d["name"] = in.name;
+  d["width"] = in.width;
+  d["height"] = in.height;
+  d["mean"] = in.normalization.mean;
+  d["std"] = in.normalization.std;
+  return d;
+}
+
+std::map<CameraRole, CropBox> crops_arg(const std::map<std::string, std::array<int, 4>>& crops) {
+  std::map<CameraRole, CropBox> out;
+  for (const auto& [role, box] : crops) out[role_arg(role)] = CropBox{box[0], box[1], box[2], box[3]};
+  return out;
+}
+
+using Tensor = nb::ndarray<const float, nb::device::cpu, nb::c_contig>;
+
+}  // namespace
+
+NB_MODULE(_core, m) {
+  m.doc() = "hmdtrack's C++ core: recordings, sync, preprocessing, ONNX Runtime encoder, tracker.";
+  nb::exception<Error>(m, "Error", PyExc_ValueError);
+
+  m.def("version", &hmdtrack::version, "Version of the hmdtrack core.");
+  m.def("onnxruntime_version", &onnxruntime_version, "Version of the ONNX Runtime library loaded.");
+  m.def("tolerance_for_rate", &Synchronizer::tolerance_for_rate, "rate_hz"_a, "Half the frame period in ns.");
+
+  nb::class_<CameraInfo>(m, "CameraInfo", "What mav0/camN/sensor.yaml says about one camera.")
+      .def(nb::init<>())
+      .def_rw("name", &CameraInfo::name)
+      .def_prop_rw("role", [](const CameraInfo& c) { return std::string(to_string(c.role)); },
+                   [](CameraInfo& c, const std::string& r) { c.role = role_arg(r); })
+      .def_rw("width", &CameraInfo::width)
+      .def_rw("height", &CameraInfo::height)
+      .def_prop_rw("pixel_format", [](const CameraInfo& c) { return std::string(to_string(c.format)); },
+                   [](CameraInfo& c, const std::string& f) { c.format = format_arg(f); })
+      .def_rw("rate_hz", &CameraInfo::rate_hz)
+      .def_rw("camera_model", &CameraInfo::camera_model)
+      .def_rw("intrinsics", &CameraInfo::intrinsics, "fu, fv, cu, cv in pixels")
+      .def_rw("distortion_model", &CameraInfo::distortion_model)
+      .def_rw("distortion", &CameraInfo::distortion)
+      .def_rw("T_BS", &CameraInfo::T_BS, "4x4 row-major, body <- sensor")
+      .def("__repr__", [](const CameraInfo& c) {
+        return "CameraInfo(" + c.name + ", role=" + std::string(to_string(c.role)) + ", " + std::to_string(c.width) + "x" +
+               std::to_string(c.height) + " " + std::string(to_string(c.format)) + " @ " + std::to_string(c.rate_hz) + " Hz)";
+      });
+
+  nb::class_<RecordingInfo>(m, "RecordingInfo", "What hmdtrack.yaml says about a recording.")
+      .def(nb::init<>())
+      .def_rw("format_version", &RecordingInfo::format_version)
+      .def_rw("domain", &RecordingInfo::domain)
+      .def_rw("headset_id", &RecordingInfo::headset_id)
+      .def_rw("groundtruth", &RecordingInfo::groundtruth)
+      .def_rw("metadata", &RecordingInfo::metadata);
+
+  nb::class_<RecordingReader>(m, "RecordingReader", "Reads and validates a recording (docs/recording-format.md).")
+      .def(nb::init<const std::filesystem::path&>(), "root"_a, nb::call_guard<nb::gil_scoped_release>())
+      .def_prop_ro("root", &RecordingReader::root)
+      .def_prop_ro("info", &RecordingReader::info)
+      .def_prop_ro("cameras", &RecordingReader::cameras)
+      .def("camera_for_role", [](const RecordingReader& r, const std::string& role) { return r.camera_for_role(role_arg(role)); }, "role"_a)
+      .def("frame_count", [](const RecordingReader& r, std::size_t cam) { return r.frames(cam).size(); }, "camera"_a)
+      .def("timestamps", [](const RecordingReader& r, std::size_t cam) {
+            std::vector<std::int64_t> ts;
+            for (const auto& f : r.frames(cam)) ts.push_back(f.timestamp);
+            return to_numpy(std::move(ts));
+          }, "camera"_a, "Timestamps (ns) of a camera's frames, as int64.")
+      .def("image_path", &RecordingReader::image_path, "camera"_a, "index"_a)
+      .def("read_image", [](const RecordingReader& r, std::size_t cam, std::size_t index) {
+            Image img;
+            {
+              nb::gil_scoped_release release;
+              r.read_image(cam, index, img);
+            }
+            return image_to_numpy(std::move(img));
+          }, "camera"_a, "index"_a, "Decodes one frame: a 2-D uint8 (gray8) or uint16 (gray16) array.")
+      .def("has_groundtruth", &RecordingReader::has_groundtruth, "name"_a)
+      .def("read_groundtruth", [](const RecordingReader& r, const std::string& name) {
+            GroundTruthTable t = r.read_groundtruth(name);
+            const size_t rows = t.timestamps.size(), cols = t.columns.size();
+            return nb::make_tuple(t.columns, to_numpy(std::move(t.timestamps)), to_numpy(std::move(t.values), {rows, cols}));
+          }, "name"_a, "(columns, timestamps int64[N], values float64[N, C]) of groundtruth/NAME.csv.");
+
+  nb::class_<RecordingWriter>(m, "RecordingWriter", "Writes a recording; refuses a folder that already holds one.")
+      .def(nb::init<const std::filesystem::path&, RecordingInfo>(), "root"_a, "info"_a)
+      .def("add_camera", &RecordingWriter::add_camera, "camera"_a, "Declares a camera (named camN); returns its index.")
+      .def("write_frame", [](RecordingWriter& w, std::size_t cam, Timestamp t, const GrayArray& image) {
+            w.write_frame(cam, t, view_of(image));
+          }, "camera"_a, "timestamp"_a, "image"_a)
+      .def("write_groundtruth", [](RecordingWriter& w, const std::string& name, const std::vector<std::string>& columns,
+                                   nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig> ts,
+                                   nb::ndarray<const double, nb::ndim<2>, nb::c_contig> values) {
+            if (values.shape(0) != ts.shape(0) || values.shape(1) != columns.size()) {
+              throw Error("write_groundtruth: values must be [len(timestamps), len(columns)]");
+            }
+            GroundTruthTable t;
+            t.columns = columns;
+            t.timestamps.assign(ts.data(), ts.data() + ts.shape(0));
+            t.values.assign(values.data(), values.data() + values.size());
+            w.write_groundtruth(name, t);
+          }, "name"_a, "columns"_a, "timestamps"_a, "values"_a)
+      .def("close", &RecordingWriter::close)
+      .def("__enter__", [](RecordingWriter& w) -> RecordingWriter& { return w; }, nb::rv_policy::reference)
+      .def("__exit__", [](RecordingWriter& w, nb::handle, nb::handle, nb::handle) { w.close(); }, "exc_type"_a.none(), "exc"_a.none(), "tb"_a.none());
+
+  nb::class_<ModelPackage>(m, "ModelPackage", "A verified model package (docs/model-package.md).")
+      .def_static("load", &ModelPackage::load, "root"_a, nb::call_guard<nb::gil_scoped_release>())
+      .def_prop_ro("root", &ModelPackage::root)
+      .def_prop_ro("name", [](const ModelPackage& p) { return p.manifest().name; })
+      .def_prop_ro("trained", [](const ModelPackage& p) { return p.manifest().trained; })
+      .def_prop_ro("description", [](const ModelPackage& p) { return p.manifest().description; })
+      .def_prop_ro("y_dim", [](const ModelPackage& p) { return p.manifest().y_dim; })
+      .def_prop_ro("z_dim", [](const ModelPackage& p) { return p.manifest().z_dim; })
+      .def_prop_ro("has_int8", [](const ModelPackage& p) { return p.manifest().encoder_int8.has_value(); })
+      .def_prop_ro("inputs", [](const ModelPackage& p) {
+        nb::list l;
+        for (const auto& in : p.manifest().inputs) l.append(input_dict(in));
+        return l;
+      })
+      .def("encoder_path", &ModelPackage::encoder_path, "int8"_a = false);
+
+  nb::class_<Preprocessor>(m, "Preprocessor", "Crop, resize and normalize one camera's images for one encoder input.")
+      .def("__init__", [](Preprocessor* self, const ModelPackage& p, const std::string& role, int width, int height,
+                          const std::string& pixel_format, std::optional<std::array<int, 4>> crop) {
+            std::optional<CropBox> box;
+            if (crop) box = CropBox{(*crop)[0], (*crop)[1], (*crop)[2], (*crop)[3]};
+            new (self) Preprocessor(p.manifest().input(role_arg(role)), width, height, format_arg(pixel_format), box);
+          }, "package"_a, "role"_a, "width"_a, "height"_a, "pixel_format"_a = "gray8", "crop"_a = nb::none())
+      .def("run", [](Preprocessor& p, const GrayArray& image) {
+            std::vector<float> out(static_cast<size_t>(p.output_width()) * static_cast<size_t>(p.output_height()));
+            p.run(view_of(image), out.data());
+            return to_numpy(std::move(out), {static_cast<size_t>(p.output_height()), static_cast<size_t>(p.output_width())});
+          }, "image"_a, "The encoder input tensor for this image, float32 [H, W].");
+
+  nb::class_<Encoder>(m, "Encoder", "The headset encoder run by ONNX Runtime from the C++ core.")
+      .def("__init__", [](Encoder* self, const ModelPackage& p, int threads, bool int8) {
+            new (self) Encoder(p, EncoderOptions{threads, int8});
+          }, "package"_a, "intra_op_threads"_a = 0, "int8"_a = false)
+      .def("run", [](Encoder& e, Tensor mouth, Tensor eye_left, Tensor eye_right) {
+            const Tensor* inputs[3] = {&mouth, &eye_left, &eye_right};
+            for (CameraRole role : kAllRoles) {
+              const Tensor& t = *inputs[static_cast<size_t>(role)];
+              if (t.size() != e.input_size(role)) {
+                throw Error("Encoder.run: input '" + std::string(to_string(role)) + "' has " + std::to_string(t.size()) +
+                            " values, the model takes " + std::to_string(e.input_size(role)));
+              }
+              std::memcpy(e.input(role), t.data(), t.size() * sizeof(float));
+            }
+            {
+              nb::gil_scoped_release release;
+              e.run();
+            }
+            const size_t n = static_cast<size_t>(e.y_dim());
+            return nb::make_tuple(to_numpy(std::vector<float>(e.mu(), e.mu() + n)),
+                                  to_numpy(std::vector<float>(e.log_sigma(), e.log_sigma() + n)));
+          }, "mouth"_a, "eye_left"_a, "eye_right"_a, "(mu_y, log_sigma_y) for one headset frame of input tensors.");
+
+  nb::class_<TrackResult>(m, "TrackResult", "The avatar code z for one headset frame H_t.")
+      .def_ro("timestamp", &TrackResult::timestamp, "ns, of the headset frame's mouth image")
+      .def_ro("frame_timestamps", &TrackResult::frame_timestamps, "ns, per role (mouth, eye_left, eye_right)")
+      .def_ro("skew_ns", &TrackResult::skew_ns, "per role, relative to timestamp")
+      .def_ro("frame_index", &TrackResult::frame_index, "row of each camera's data.csv")
+      // Properties return fresh arrays (nb::cast: they own their copy, not a view into the result).
+      .def_prop_ro("z", [](const TrackResult& r) { return nb::cast(to_numpy(std::vector<float>(r.z))); })
+      .def_prop_ro("y", [](const TrackResult& r) { return nb::cast(to_numpy(std::vector<float>(r.y))); }, "mu_y")
+      .def_prop_ro("log_sigma", [](const TrackResult& r) { return nb::cast(to_numpy(std::vector<float>(r.log_sigma))); });
+
+  nb::class_<Tracker>(m, "Tracker", "Deterministic replay of a recording through sync, preprocessing, encoder and regressor.")
+      .def("__init__", [](Tracker* self, const std::filesystem::path& recording, const std::filesystem::path& model,
+                          int threads, bool int8, const std::map<std::string, std::array<int, 4>>& crops) {
+            TrackerOptions options;
+            options.encoder = {threads, int8};
+            options.crops = crops_arg(crops);
+            nb::gil_scoped_release release;
+            new (self) Tracker(recording, model, options);
+          }, "recording"_a, "model"_a, "intra_op_threads"_a = 0, "int8"_a = false,
+          "crops"_a = std::map<std::string, std::array<int, 4>>{})
+      .def("__iter__", [](nb::handle self) { return self; })
+      .def("__next__", [](Tracker& t) {
+            auto result = std::make_unique<TrackResult>();
+            bool more;
+            {
+              nb::gil_scoped_release release;
+              more = t.next(*result);
+            }
+            if (!more) throw nb::stop_iteration();
+            return result.release();
+          }, nb::rv_policy::take_ownership)
+      .def_prop_ro("stats", [](const Tracker& t) {
+        const TrackerStats& s = t.stats();
+        nb::dict d;
+        d["frames_in"] = s.frames_in;
+        d["results"] = s.results;
+        d["sync"] = sync_stats_dict(s.sync);
+        d["encode_seconds"] = s.encode_seconds;
+        d["total_seconds"] = s.total_seconds;
+        return d;
+      })
+      .def_prop_ro("model_name", [](const Tracker& t) { return t.manifest().name; })
+      .def_prop_ro("model_trained", [](const Tracker& t) { return t.manifest().trained; });
+}

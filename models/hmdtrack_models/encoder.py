@@ -1,0 +1,101 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The headset encoder E of §5.1.
+
+"for each of the three types of headset images (lower mouth, left eye, right eye), we create a
+three-branch network with each branch containing eight stride-2 convolutions with each convolution
+followed by a leaky ReLU with 0.2 leakiness. The number of output channels for the first layer is 64
+and doubles every other convolutional layer. The three branches are then concatenated together and
+two fully-connected layers are used to output mu_y and log sigma_y." (paper §5.1). No normalization
+layers.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+ROLES = ("mouth", "eye_left", "eye_right")
+CONV_LAYERS = 8
+LEAKINESS = 0.2
+
+
+def conv_output_side(side: int, kernel_size: int, layers: int = CONV_LAYERS) -> int:
+    """Spatial side after `layers` stride-2 convolutions with padding (k-1)//2; 0 if it vanishes."""
+    padding = (kernel_size - 1) // 2
+    for _ in range(layers):
+        side = (side + 2 * padding - kernel_size) // 2 + 1
+        if side < 1:
+            return 0
+    return side
+
+
+def branch_channels(base_width: int, layers: int = CONV_LAYERS) -> list[int]:
+    """Output channels per layer: base, base, 2·base, 2·base, 4·base, ... (doubling every other layer)."""
+    return [base_width * 2 ** (i // 2) for i in range(layers)]
+
+
+class Branch(nn.Module):
+    """Eight stride-2 convolutions, each followed by LeakyReLU(0.2)."""
+
+    def __init__(self, height: int, width: int, base_width: int, kernel_size: int):
+        super().__init__()
+        out_h, out_w = conv_output_side(height, kernel_size), conv_output_side(width, kernel_size)
+        if out_h == 0 or out_w == 0:
+            raise ValueError(
+                f"input {width}x{height} vanishes after {CONV_LAYERS} stride-2 convolutions with kernel "
+                f"{kernel_size}: use a larger input (kernel 4 needs a side of 256) or kernel_size=3"
+            )
+        layers: list[nn.Module] = []
+        c_in = 1
+        for c_out in branch_channels(base_width):
+            layers += [nn.Conv2d(c_in, c_out, kernel_size, stride=2, padding=(kernel_size - 1) // 2),
+                       nn.LeakyReLU(LEAKINESS)]
+            c_in = c_out
+        self.layers = nn.Sequential(*layers)
+        self.out_features = c_in * out_h * out_w
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.flatten(self.layers(x), 1)
+
+
+class HeadsetEncoder(nn.Module):
+    """E(H_t) -> (mu_y, log sigma_y). Inputs are [N, 1, H, W] float tensors, normalized as the package says.
+
+    ``base_width=64, input_size=256, kernel_size=4`` is the paper's network (3.3 GFLOP per headset
+    frame); smaller widths and inputs trade accuracy for speed and size.
+    """
+
+    def __init__(self, input_sizes: dict[str, tuple[int, int]] | None = None, base_width: int = 64,
+                 latent_dim: int = 256, kernel_size: int = 4):
+        super().__init__()
+        input_sizes = input_sizes or {role: (256, 256) for role in ROLES}
+        if set(input_sizes) != set(ROLES):
+            raise ValueError(f"input_sizes must give (height, width) for each of {ROLES}")
+        self.input_sizes = {role: tuple(input_sizes[role]) for role in ROLES}
+        self.base_width = base_width
+        self.kernel_size = kernel_size
+        self.latent_dim = latent_dim
+        self.branches = nn.ModuleDict(
+            {role: Branch(*self.input_sizes[role], base_width, kernel_size) for role in ROLES}
+        )
+        features = sum(b.out_features for b in self.branches.values())
+        self.fc_mu = nn.Linear(features, latent_dim)
+        self.fc_log_sigma = nn.Linear(features, latent_dim)
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """He initialization for LeakyReLU(0.2), so activations keep their scale through the eight
+        layers (PyTorch's default init shrinks them layer by layer, and y barely depends on H)."""
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, a=LEAKINESS, nonlinearity="leaky_relu")
+                nn.init.zeros_(m.bias)
+
+    def forward(self, mouth: torch.Tensor, eye_left: torch.Tensor, eye_right: torch.Tensor):
+        h = torch.cat([self.branches["mouth"](mouth), self.branches["eye_left"](eye_left),
+                       self.branches["eye_right"](eye_right)], dim=1)
+        return self.fc_mu(h), self.fc_log_sigma(h)
+
+    def config(self) -> dict:
+        return {"input_sizes": {r: list(s) for r, s in self.input_sizes.items()}, "base_width": self.base_width,
+                "latent_dim": self.latent_dim, "kernel_size": self.kernel_size}

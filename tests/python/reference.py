@@ -1,0 +1,78 @@
+# SPDX-License-Identifier: Apache-2.0
+"""An independent pure-Python reading of the pipeline, used only to check the C++ core:
+timestamps matched by brute force, OpenCV's Python resize, onnxruntime-python, numpy for z = A y + b."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import onnxruntime as ort
+
+ROLES = ("mouth", "eye_left", "eye_right")
+
+
+def read_csv_timestamps(cam_dir: Path) -> list[tuple[int, str]]:
+    rows = []
+    for line in (cam_dir / "data.csv").read_text().splitlines()[1:]:
+        t, name = line.split(",")
+        rows.append((int(t), name))
+    return rows
+
+
+def camera_dirs(recording: Path) -> dict[str, Path]:
+    dirs = {}
+    for cam in sorted((recording / "mav0").iterdir()):
+        for line in (cam / "sensor.yaml").read_text().splitlines():
+            if line.startswith("role:"):
+                dirs[line.split(":")[1].strip()] = cam
+    return dirs
+
+
+def complete_sets(recording: Path, rate_hz: float = 90.0) -> list[dict[str, tuple[int, str]]]:
+    """Every mouth frame that has, for each eye, a frame within half a period (and no nearer mouth frame
+    competing for it: frames are paired to their nearest neighbour, which for these steady-rate
+    streams is what the streaming synchronizer does)."""
+    tol = round(0.5e9 / rate_hz)
+    dirs = camera_dirs(recording)
+    rows = {r: read_csv_timestamps(dirs[r]) for r in ROLES}
+    sets = []
+    for t, name in rows["mouth"]:
+        chosen = {"mouth": (t, name)}
+        for r in ("eye_left", "eye_right"):
+            near = [row for row in rows[r] if abs(row[0] - t) <= tol]
+            if near:
+                chosen[r] = min(near, key=lambda row: abs(row[0] - t))
+        if len(chosen) == 3:
+            sets.append(chosen)
+    return sets
+
+
+def preprocess(image: np.ndarray, width: int, height: int, mean: float, std: float) -> np.ndarray:
+    x = (image.astype(np.float32) / 255.0 - mean) / std
+    if x.shape != (height, width):
+        shrinking = x.shape[0] >= height and x.shape[1] >= width
+        x = cv2.resize(x, (width, height), interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR)
+    return x.astype(np.float32)
+
+
+def run(recording: Path, model: Path) -> list[tuple[int, np.ndarray]]:
+    manifest = json.loads((model / "manifest.json").read_text())
+    inputs = {i["role"]: i for i in manifest["inputs"]}
+    session = ort.InferenceSession(str(model / manifest["encoder"]["file"]), providers=["CPUExecutionProvider"])
+    A = np.load(model / manifest["regressor"]["A"]["file"]).astype(np.float64)
+    b = np.load(model / manifest["regressor"]["b"]["file"]).astype(np.float64)
+    dirs = camera_dirs(recording)
+    out = []
+    for s in complete_sets(recording):
+        feed = {}
+        for r in ROLES:
+            img = cv2.imread(str(dirs[r] / "data" / s[r][1]), cv2.IMREAD_UNCHANGED)
+            i = inputs[r]
+            x = preprocess(img, i["width"], i["height"], i["normalization"]["mean"], i["normalization"]["std"])
+            feed[i["name"]] = x[None, None]
+        mu = session.run([manifest["encoder"]["outputs"]["mu"]], feed)[0][0]
+        out.append((s["mouth"][0], A @ mu.astype(np.float64) + b))
+    return out

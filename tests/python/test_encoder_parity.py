@@ -1,0 +1,79 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The C++ path (ONNX Runtime through hmdtrack.Encoder) against PyTorch and onnx's reference evaluator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+onnx_reference = pytest.importorskip("onnx.reference")
+
+import hmdtrack  # noqa: E402
+from hmdtrack_models import export  # noqa: E402
+from hmdtrack_models.encoder import ROLES, HeadsetEncoder, branch_channels, conv_output_side  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def small_package(tmp_path_factory):
+    torch.manual_seed(3)
+    sizes = {"mouth": (48, 64), "eye_left": (32, 32), "eye_right": (32, 32)}
+    encoder = HeadsetEncoder(sizes, base_width=4, kernel_size=3).eval()
+    A = np.random.default_rng(0).normal(0, 0.1, (256, 256)).astype(np.float32)
+    b = np.random.default_rng(1).normal(0, 0.1, 256).astype(np.float32)
+    out = tmp_path_factory.mktemp("pkg") / "small"
+    export.write_package(out, encoder, A, b, name="small", trained=False, description="test")
+    return out, encoder, A, b
+
+
+def test_encoder_matches_pytorch(small_package):
+    path, encoder, _, _ = small_package
+    cpp = hmdtrack.Encoder(hmdtrack.ModelPackage.load(str(path)), intra_op_threads=1)
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for _ in range(5):
+        x = {r: rng.uniform(-1, 1, (1, 1, *encoder.input_sizes[r])).astype(np.float32) for r in ROLES}
+        mu, log_sigma = cpp.run(x["mouth"], x["eye_left"], x["eye_right"])
+        with torch.no_grad():
+            t_mu, t_ls = encoder(*(torch.from_numpy(x[r]) for r in ROLES))
+        worst = max(worst, float(np.abs(mu - t_mu.numpy()[0]).max()), float(np.abs(log_sigma - t_ls.numpy()[0]).max()))
+        assert float(np.abs(t_mu.numpy()).max()) > 1e-2  # outputs are not trivially near zero
+    assert worst <= 1e-4
+
+
+def test_encoder_matches_onnx_reference_evaluator(small_package):
+    path, encoder, _, _ = small_package
+    cpp = hmdtrack.Encoder(hmdtrack.ModelPackage.load(str(path)), intra_op_threads=1)
+    ref = onnx_reference.ReferenceEvaluator(str(path / "encoder.onnx"))
+    rng = np.random.default_rng(11)
+    x = {r: rng.uniform(-1, 1, (1, 1, *encoder.input_sizes[r])).astype(np.float32) for r in ROLES}
+    mu, _ = cpp.run(x["mouth"], x["eye_left"], x["eye_right"])
+    (ref_mu,) = ref.run(["mu_y"], x)
+    np.testing.assert_allclose(mu, ref_mu[0], atol=1e-4)
+
+
+def test_wrong_input_size_is_refused(small_package):
+    path, _, _, _ = small_package
+    cpp = hmdtrack.Encoder(hmdtrack.ModelPackage.load(str(path)))
+    with pytest.raises(hmdtrack.Error, match="input 'mouth' has 16 values"):
+        cpp.run(np.zeros(16, np.float32), np.zeros((32, 32), np.float32), np.zeros((32, 32), np.float32))
+
+
+def test_architecture_follows_the_paper():
+    # Paper size: 3 x 256², base width 64, kernel 4: eight stride-2 convs, 64 channels doubling every
+    # other layer, LeakyReLU(0.2) after each, no normalization layers, 1x1x512 per branch.
+    e = HeadsetEncoder()
+    for role in ROLES:
+        convs = [m for m in e.branches[role].modules() if isinstance(m, torch.nn.Conv2d)]
+        acts = [m for m in e.branches[role].modules() if isinstance(m, torch.nn.LeakyReLU)]
+        assert len(convs) == 8 and len(acts) == 8
+        assert [c.out_channels for c in convs] == [64, 64, 128, 128, 256, 256, 512, 512]
+        assert all(c.stride == (2, 2) for c in convs)
+        assert all(a.negative_slope == 0.2 for a in acts)
+    assert not any(isinstance(m, (torch.nn.BatchNorm2d, torch.nn.InstanceNorm2d, torch.nn.GroupNorm,
+                                  torch.nn.LayerNorm)) for m in e.modules())
+    assert conv_output_side(256, 4) == 1
+    assert branch_channels(8) == [8, 8, 16, 16, 32, 32, 64, 64]
+    assert e.fc_mu.out_features == 256 and e.fc_log_sigma.out_features == 256
+    with pytest.raises(ValueError, match="vanishes"):
+        HeadsetEncoder({r: (64, 64) for r in ROLES}, kernel_size=4)
