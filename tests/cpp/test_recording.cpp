@@ -53,6 +53,8 @@ fs::path write_small_recording(const fs::path& root) {
   z.timestamps = {1000000000LL, 1011111111LL};
   z.values = {0.5, -1.25, 1e-7, 3.0};
   w.write_groundtruth("z", z);
+  w.write_transforms("T_head_cam", {{"mouth", {1, 0, 0, 0.5, 0, 1, 0, -0.25, 0, 0, 1, 0.125, 0, 0, 0, 1}},
+                                    {"eye_left", {0, -1, 0, 0, 1, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1}}});
   w.close();
   return root;
 }
@@ -103,6 +105,12 @@ TEST(Recording, RoundTrip) {
   EXPECT_EQ(z.columns, (std::vector<std::string>{"z0", "z1"}));
   EXPECT_EQ(z.timestamps, (std::vector<Timestamp>{1000000000LL, 1011111111LL}));
   EXPECT_EQ(z.values, (std::vector<double>{0.5, -1.25, 1e-7, 3.0}));  // shortest round-trip text is exact
+  EXPECT_EQ(r.info().groundtruth, (std::vector<std::string>{"z.csv", "T_head_cam.yaml"}));
+  TransformSet t = r.read_transforms("T_head_cam");
+  ASSERT_EQ(t.size(), 2u);
+  EXPECT_EQ(t.at("mouth")[3], 0.5);
+  EXPECT_EQ(t.at("eye_left")[1], -1.0);
+  EXPECT_THROW(r.read_transforms("z"), Error);
 }
 
 TEST(Recording, RoundTripGray16) {
@@ -232,7 +240,7 @@ TEST_F(CorruptRecording, MissingDescription) {
 
 TEST_F(CorruptRecording, ListedGroundTruthMissing) {
   fs::remove(root / "groundtruth" / "z.csv");
-  EXPECT_NE(open_error().find("lists 'z' but"), std::string::npos);
+  EXPECT_NE(open_error().find("lists 'z.csv' but"), std::string::npos);
 }
 
 TEST_F(CorruptRecording, ImageOfWrongSize) {
@@ -273,6 +281,18 @@ TEST_F(CorruptRecording, GroundTruthBadNumber) {
   RecordingReader r(root);
   const std::string e = error_of([&] { r.read_groundtruth("z"); });
   EXPECT_NE(e.find("z.csv:2: column 'z1': 'nan' is not a finite number"), std::string::npos) << e;
+}
+
+TEST_F(CorruptRecording, TransformWithBadLastRow) {
+  replace_in(root / "groundtruth" / "T_head_cam.yaml", "0, 0, 0, 1]", "0, 0, 2, 1]");
+  RecordingReader r(root);
+  const std::string e = error_of([&] { r.read_transforms("T_head_cam"); });
+  EXPECT_NE(e.find("T_head_cam.yaml: field 'eye_left': the last row"), std::string::npos) << e;
+}
+
+TEST_F(CorruptRecording, GroundTruthEntryThatIsAPath) {
+  replace_in(root / "hmdtrack.yaml", "z.csv", "../z.csv");
+  EXPECT_NE(open_error().find("is not a plain file name"), std::string::npos) << open_error();
 }
 
 TEST_F(CorruptRecording, GroundTruthShortRow) {

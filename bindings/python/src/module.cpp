@@ -168,7 +168,9 @@ NB_MODULE(_core, m) {
             }
             return image_to_numpy(std::move(img));
           }, "camera"_a, "index"_a, "Decodes one frame: a 2-D uint8 (gray8) or uint16 (gray16) array.")
-      .def("has_groundtruth", &RecordingReader::has_groundtruth, "name"_a)
+      .def("has_groundtruth", &RecordingReader::has_groundtruth, "file"_a, "Whether groundtruth/FILE is listed, e.g. 'z.csv'.")
+      .def("read_transforms", &RecordingReader::read_transforms, "name"_a,
+           "groundtruth/NAME.yaml: {key: 16 numbers, 4x4 row-major}.")
       .def("read_groundtruth", [](const RecordingReader& r, const std::string& name) {
             GroundTruthTable t = r.read_groundtruth(name);
             const size_t rows = t.timestamps.size(), cols = t.columns.size();
@@ -193,6 +195,8 @@ NB_MODULE(_core, m) {
             t.values.assign(values.data(), values.data() + values.size());
             w.write_groundtruth(name, t);
           }, "name"_a, "columns"_a, "timestamps"_a, "values"_a)
+      .def("write_transforms", &RecordingWriter::write_transforms, "name"_a, "transforms"_a,
+           "Writes groundtruth/NAME.yaml: {key: 16 numbers, 4x4 row-major, metres}.")
       .def("close", &RecordingWriter::close)
       .def("__enter__", [](RecordingWriter& w) -> RecordingWriter& { return w; }, nb::rv_policy::reference)
       .def("__exit__", [](RecordingWriter& w, nb::handle, nb::handle, nb::handle) { w.close(); }, "exc_type"_a.none(), "exc"_a.none(), "tb"_a.none());

@@ -37,7 +37,8 @@ struct RecordingInfo {
   int format_version = 1;
   std::string domain = "real";  ///< "real" or "synthetic" (paper §5.1: H^R or H^S)
   std::string headset_id;
-  std::vector<std::string> groundtruth;  ///< tables present under groundtruth/, e.g. "z"
+  /// Files present under groundtruth/: tables NAME.csv and transform sets NAME.yaml, e.g. "z.csv".
+  std::vector<std::string> groundtruth;
   /// Free-form provenance (simulator seed, identity, tool versions), kept as strings.
   std::map<std::string, std::string> metadata;
 };
@@ -54,6 +55,10 @@ struct GroundTruthTable {
   std::vector<Timestamp> timestamps;
   std::vector<double> values;  ///< row-major, timestamps.size() × columns.size()
 };
+
+/// @brief Named rigid transforms from groundtruth/NAME.yaml, e.g. T_head_cam per camera role:
+/// 4x4 row-major, metres, T_A_B maps points from frame B to frame A.
+using TransformSet = std::map<std::string, std::array<double, 16>>;
 
 /// @brief Reads and validates a recording. Opening checks hmdtrack.yaml, every sensor.yaml and
 /// data.csv (rows, strictly increasing timestamps, each image file present); images are decoded and
@@ -76,8 +81,12 @@ class RecordingReader {
   /// Path of the image file of frame `index` of `camera`.
   std::filesystem::path image_path(std::size_t camera, std::size_t index) const;
 
-  bool has_groundtruth(const std::string& name) const;
+  /// Whether groundtruth/FILE is listed, e.g. has_groundtruth("z.csv").
+  bool has_groundtruth(const std::string& file) const;
+  /// groundtruth/NAME.csv.
   GroundTruthTable read_groundtruth(const std::string& name) const;
+  /// groundtruth/NAME.yaml.
+  TransformSet read_transforms(const std::string& name) const;
 
  private:
   std::filesystem::path root_;
@@ -100,8 +109,10 @@ class RecordingWriter {
   std::size_t add_camera(CameraInfo camera);
   /// Writes one frame as a PNG; the image must match the camera's size and format.
   void write_frame(std::size_t camera, Timestamp timestamp, const ImageView& image);
-  /// Writes groundtruth/NAME.csv and lists NAME in hmdtrack.yaml.
+  /// Writes groundtruth/NAME.csv and lists it in hmdtrack.yaml.
   void write_groundtruth(const std::string& name, const GroundTruthTable& table);
+  /// Writes groundtruth/NAME.yaml and lists it in hmdtrack.yaml.
+  void write_transforms(const std::string& name, const TransformSet& transforms);
   /// Flushes everything; further writes throw.
   void close();
 

@@ -35,8 +35,11 @@ RecordingInfo parse_recording_info(const fs::path& file) {
   if (info.domain != "real" && info.domain != "synthetic") f.fail("domain", "expected 'real' or 'synthetic', got '" + info.domain + "'");
   info.headset_id = f.optional_string("headset_id").value_or("");
   if (f.has("groundtruth")) info.groundtruth = f.strings("groundtruth");
-  for (const std::string& name : info.groundtruth) {
-    if (!detail::is_plain_filename(name + ".csv")) f.fail("groundtruth", "'" + name + "' is not a plain table name");
+  for (const std::string& file : info.groundtruth) {
+    const bool known = file.size() > 4 && (file.compare(file.size() - 4, 4, ".csv") == 0 || file.compare(file.size() - 5, 5, ".yaml") == 0);
+    if (!detail::is_plain_filename(file) || !known) {
+      f.fail("groundtruth", "'" + file + "' is not a plain file name ending in .csv (a table) or .yaml (transforms)");
+    }
   }
   if (f.has("metadata")) {
     for (auto& [k, v] : f.scalar_map("metadata")) info.metadata[k] = v;
@@ -161,10 +164,10 @@ RecordingReader::RecordingReader(const fs::path& root) : root_(root) {
     frames_.push_back(parse_data_csv(folder / detail::kDataCsv, folder / detail::kDataFolder));
     cameras_.push_back(std::move(cam));
   }
-  for (const std::string& name : info_.groundtruth) {
-    const fs::path table = root / detail::kGroundTruthFolder / (name + ".csv");
-    if (!fs::is_regular_file(table)) {
-      throw_field((root / detail::kRecordingFile).string(), "groundtruth", "lists '" + name + "' but " + table.string() + " does not exist");
+  for (const std::string& file : info_.groundtruth) {
+    const fs::path path = root / detail::kGroundTruthFolder / file;
+    if (!fs::is_regular_file(path)) {
+      throw_field((root / detail::kRecordingFile).string(), "groundtruth", "lists '" + file + "' but " + path.string() + " does not exist");
     }
   }
 }
@@ -209,13 +212,31 @@ void RecordingReader::read_image(std::size_t camera, std::size_t index, Image& o
   for (int y = 0; y < mat.rows; ++y) std::memcpy(out.data() + row * static_cast<std::size_t>(y), mat.ptr(y), row);
 }
 
-bool RecordingReader::has_groundtruth(const std::string& name) const {
-  return std::find(info_.groundtruth.begin(), info_.groundtruth.end(), name) != info_.groundtruth.end();
+bool RecordingReader::has_groundtruth(const std::string& file) const {
+  return std::find(info_.groundtruth.begin(), info_.groundtruth.end(), file) != info_.groundtruth.end();
+}
+
+TransformSet RecordingReader::read_transforms(const std::string& name) const {
+  if (!has_groundtruth(name + ".yaml")) {
+    throw Error((root_ / detail::kRecordingFile).string() + ": no ground truth '" + name + ".yaml' (field 'groundtruth')");
+  }
+  const fs::path file = root_ / detail::kGroundTruthFolder / (name + ".yaml");
+  const std::string source = file.string();
+  const YAML::Node root = detail::parse_yaml(detail::read_file(file), source);
+  Fields f(root, source);
+  TransformSet out;
+  for (const auto& kv : root) {
+    const std::string key = kv.first.Scalar();
+    std::vector<double> m = f.numbers(key, 16);
+    if (m[12] != 0 || m[13] != 0 || m[14] != 0 || m[15] != 1) f.fail(key, "the last row of a rigid transform must be [0, 0, 0, 1]");
+    std::copy(m.begin(), m.end(), out[key].begin());
+  }
+  return out;
 }
 
 GroundTruthTable RecordingReader::read_groundtruth(const std::string& name) const {
-  if (!has_groundtruth(name)) {
-    throw Error((root_ / detail::kRecordingFile).string() + ": no ground truth table '" + name + "' (field 'groundtruth')");
+  if (!has_groundtruth(name + ".csv")) {
+    throw Error((root_ / detail::kRecordingFile).string() + ": no ground truth table '" + name + ".csv' (field 'groundtruth')");
   }
   const fs::path file = root_ / detail::kGroundTruthFolder / (name + ".csv");
   const std::string source = file.string();

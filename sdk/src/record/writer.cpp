@@ -3,6 +3,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <yaml-cpp/yaml.h>
 
+#include <algorithm>
 #include <charconv>
 #include <fstream>
 #include <optional>
@@ -89,6 +90,10 @@ struct RecordingWriter::Impl {
 
   void check_open() const {
     if (closed) throw Error(root.string() + ": recording writer is already closed");
+  }
+  void list_groundtruth(const std::string& file) {
+    auto& list = info.groundtruth;
+    if (std::find(list.begin(), list.end(), file) == list.end()) list.push_back(file);
   }
 };
 
@@ -181,8 +186,21 @@ void RecordingWriter::write_groundtruth(const std::string& name, const GroundTru
     text += "\n";
   }
   write_text(folder / (name + ".csv"), text);
-  auto& list = impl_->info.groundtruth;
-  if (std::find(list.begin(), list.end(), name) == list.end()) list.push_back(name);
+  impl_->list_groundtruth(name + ".csv");
+}
+
+void RecordingWriter::write_transforms(const std::string& name, const TransformSet& transforms) {
+  impl_->check_open();
+  if (!detail::is_plain_filename(name + ".yaml")) throw Error("RecordingWriter::write_transforms: '" + name + "' is not a plain name");
+  YAML::Emitter e;
+  e << YAML::Comment(name + ": 4x4 row-major, metres; T_A_B maps points from frame B to frame A");
+  e << YAML::BeginMap;
+  for (const auto& [key, m] : transforms) e << YAML::Key << key << YAML::Value << YAML::Flow << shortest_all(m);
+  e << YAML::EndMap;
+  const fs::path folder = impl_->root / detail::kGroundTruthFolder;
+  fs::create_directories(folder);
+  write_text(folder / (name + ".yaml"), std::string(e.c_str()) + "\n");
+  impl_->list_groundtruth(name + ".yaml");
 }
 
 void RecordingWriter::close() {
