@@ -60,6 +60,31 @@ def _export(args: argparse.Namespace) -> int:
     return export_main(args)
 
 
+def _simulate(args: argparse.Namespace) -> int:
+    from hmdtrack_models.sim.session import SessionConfig, simulate
+
+    if args.rig is not None or args.calibration_board:
+        print("hmdtrack simulate: --rig and --calibration-board (capture rig and calibration sessions) are "
+              "not implemented yet (issue #3, item 7)", file=sys.stderr)
+        return 2
+    try:
+        width, height = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        print(f"hmdtrack simulate: --size must be WIDTHxHEIGHT, got {args.size!r}", file=sys.stderr)
+        return 2
+    config = SessionConfig(out=args.out, domain=args.domain, frames=args.frames, seed=args.seed,
+                           identity=args.identity, slip_mm=args.slip_mm, slip_deg=args.slip_deg,
+                           drop_rate=args.drop_rate, fps=args.fps, width=width, height=height, clean=args.clean,
+                           workers=args.workers, progress=not args.quiet)
+    try:
+        simulate(config)
+    except ValueError as e:
+        print(f"hmdtrack simulate: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hmdtrack", description=__doc__)
     parser.add_argument("--version", action="store_true", help="print hmdtrack and ONNX Runtime versions")
@@ -72,6 +97,25 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--threads", type=int, default=0, help="ONNX Runtime intra-op threads (0: its default)")
     run.add_argument("--quiet", action="store_true", help="no per-frame rows on stdout")
     run.set_defaults(func=_run)
+
+    sim = sub.add_parser("simulate", help="write a simulated headset recording with ground truth")
+    sim.add_argument("--out", type=Path, required=True, help="recording folder to create")
+    sim.add_argument("--domain", choices=("real", "synthetic"), default="real",
+                     help="real: headset IR cameras; synthetic: rendered from the capture rig (paper §5.1)")
+    sim.add_argument("--frames", type=int, default=900)
+    sim.add_argument("--seed", type=int, default=0, help="expression sequence, slip, noise and artifacts")
+    sim.add_argument("--identity", type=int, default=0, help="which simulated person")
+    sim.add_argument("--slip-mm", type=float, default=2.0, help="largest headset slip, translation")
+    sim.add_argument("--slip-deg", type=float, default=1.0, help="largest headset slip, rotation")
+    sim.add_argument("--drop-rate", type=float, help="fraction of frames lost per camera (default 0.002 real)")
+    sim.add_argument("--fps", type=float, default=90.0)
+    sim.add_argument("--size", default="400x400", help="camera resolution WIDTHxHEIGHT")
+    sim.add_argument("--clean", action="store_true", help="no capture artifacts (jitter, offset, drops, flicker)")
+    sim.add_argument("--rig", type=int, help="capture-rig cameras (not yet implemented)")
+    sim.add_argument("--calibration-board", action="store_true", help="calibration session (not yet implemented)")
+    sim.add_argument("--workers", type=int, default=0, help="render processes (0: one per CPU)")
+    sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    sim.set_defaults(func=_simulate)
 
     export = sub.add_parser("export", help="write a model package from an encoder (needs PyTorch)")
     export.add_argument("checkpoint", nargs="?", type=Path,

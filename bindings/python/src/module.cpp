@@ -181,7 +181,9 @@ NB_MODULE(_core, m) {
       .def(nb::init<const std::filesystem::path&, RecordingInfo>(), "root"_a, "info"_a)
       .def("add_camera", &RecordingWriter::add_camera, "camera"_a, "Declares a camera (named camN); returns its index.")
       .def("write_frame", [](RecordingWriter& w, std::size_t cam, Timestamp t, const GrayArray& image) {
-            w.write_frame(cam, t, view_of(image));
+            const ImageView view = view_of(image);
+            nb::gil_scoped_release release;  // PNG encoding; `image` is kept alive by the caller
+            w.write_frame(cam, t, view);
           }, "camera"_a, "timestamp"_a, "image"_a)
       .def("write_groundtruth", [](RecordingWriter& w, const std::string& name, const std::vector<std::string>& columns,
                                    nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig> ts,

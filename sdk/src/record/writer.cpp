@@ -85,7 +85,10 @@ struct RecordingWriter::Impl {
   fs::path root;
   RecordingInfo info;
   std::vector<Camera> cameras;
-  std::vector<int> png_params{cv::IMWRITE_PNG_COMPRESSION, 6};
+  // zlib level 1 with run-length matching: for noisy camera images this is both the fastest and
+  // about the smallest of the settings (measured: 4 ms and 81 KB for a 400x400 IR frame, against
+  // 14 ms and 88 KB at level 6, docs/performance.md).
+  std::vector<int> png_params{cv::IMWRITE_PNG_COMPRESSION, 1, cv::IMWRITE_PNG_STRATEGY, cv::IMWRITE_PNG_STRATEGY_RLE};
   bool closed = false;
 
   void check_open() const {

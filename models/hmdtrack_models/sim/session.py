@@ -1,0 +1,209 @@
+# SPDX-License-Identifier: Apache-2.0
+"""A simulated capture session written as a recording (docs/recording-format.md, docs/simulator.md)."""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import SIMULATOR_VERSION
+from .avatar import Z_DIM, AvatarCode
+from .cameras import apply_slip, draw_slip, headset_cameras
+from .expression import NAMES, sample_trajectory
+from .identity import draw_identity
+from .render import CameraRenderer
+
+ROLES = ("mouth", "eye_left", "eye_right")
+EYE_SIDE = {"mouth": None, "eye_left": 1.0, "eye_right": -1.0}
+T0_NS = 1_000_000_000_000  # first frame's time: 1000 s on the session's monotonic clock
+
+
+@dataclass
+class SessionConfig:
+    out: Path
+    domain: str = "real"
+    frames: int = 900
+    seed: int = 0
+    identity: int = 0
+    slip_mm: float = 2.0
+    slip_deg: float = 1.0
+    drop_rate: float | None = None   # None: 0.2 % for real, 0 for synthetic and --clean
+    fps: float = 90.0
+    width: int = 400
+    height: int = 400
+    clean: bool = False
+    workers: int = 0                  # 0: one per CPU
+    progress: bool = True
+
+    # Capture artifacts of the real domain (off with clean).
+    jitter_ns: float = 150_000.0      # per-frame timestamp noise, standard deviation
+    phase_offset_ns: int = 800_000    # constant offset of the eye_right camera's clock
+    exposure_sigma: float = 0.015     # per-frame gain variation
+    flicker_rate: float = 0.005       # chance per frame and camera of an exposure flicker
+    flicker_range: tuple[float, float] = (0.75, 1.25)
+
+    def validate(self) -> None:
+        if self.domain not in ("real", "synthetic"):
+            raise ValueError(f"--domain must be real or synthetic, got {self.domain!r}")
+        if self.frames < 1:
+            raise ValueError("--frames must be at least 1")
+        if not (1 <= self.fps <= 1000):
+            raise ValueError("--fps must be within 1..1000")
+        if not (16 <= self.width <= 2048 and 16 <= self.height <= 2048):
+            raise ValueError("--size must be within 16x16..2048x2048")
+        if self.drop_rate is not None and not (0 <= self.drop_rate < 1):
+            raise ValueError("--drop-rate must be within [0, 1)")
+        if self.slip_mm < 0 or self.slip_deg < 0:
+            raise ValueError("--slip-mm and --slip-deg must not be negative")
+
+    @property
+    def artifacts(self) -> bool:
+        return self.domain == "real" and not self.clean
+
+    @property
+    def effective_drop_rate(self) -> float:
+        if not self.artifacts:
+            return 0.0 if self.drop_rate is None else self.drop_rate
+        return 0.002 if self.drop_rate is None else self.drop_rate
+
+
+def _keep_large_allocations() -> None:
+    """Rendering makes many short-lived arrays of a few hundred KB; glibc returns each to the kernel
+    (mmap/munmap) and takes a page fault per page on the next. Raising the mmap and trim thresholds
+    keeps them in the heap: measured 19 -> 24 frames/s for 400x400 (docs/performance.md)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+        libc.mallopt(M_MMAP_THRESHOLD, 32 << 20)
+        libc.mallopt(M_TRIM_THRESHOLD, 64 << 20)
+    except (OSError, AttributeError):  # not glibc: only slower
+        pass
+
+
+# Each worker process builds its renderers once (rays, sphere hits, textures) and keeps them.
+_worker: dict = {}
+
+
+def _init_worker(config: SessionConfig, cameras: dict) -> None:
+    _keep_large_allocations()
+    idt = draw_identity(config.identity)
+    _worker["renderers"] = {r: CameraRenderer(cameras[r], idt, config.domain, EYE_SIDE[r]) for r in ROLES}
+    _worker["config"] = config
+
+
+def _render_frame(job):
+    """Frame i of every camera: uint8 images, in role order. Its noise comes from a generator of its own
+    (seed, frame, camera), so the result does not depend on which process rendered it."""
+    i, s, exposures = job
+    config = _worker["config"]
+    out = []
+    for c, role in enumerate(ROLES):
+        rng = np.random.default_rng([config.seed, 7, i, c])
+        image, _ = _worker["renderers"][role].render(s, rng, exposures[c])
+        image += 0.5
+        np.clip(image, 0, 255, out=image)
+        out.append(image.astype(np.uint8))
+    return i, out
+
+
+def simulate(config: SessionConfig) -> Path:
+    """Writes one session; returns its folder. The same config gives bit-identical files."""
+    import hmdtrack  # the recording writer is the C++ core's
+
+    config.validate()
+    _keep_large_allocations()
+    idt = draw_identity(config.identity)
+    n, fps = config.frames, config.fps
+    states = sample_trajectory(n, fps, np.random.default_rng([config.seed, 1]))
+    z = AvatarCode()(states)
+    T_slip = draw_slip(np.random.default_rng([config.seed, 2]), config.slip_mm, config.slip_deg)
+    nominal = headset_cameras(config.width, config.height, idt.ipd)
+    cameras = apply_slip(nominal, T_slip)
+
+    rng = np.random.default_rng([config.seed, 3])
+    period = 1e9 / fps
+    instants = T0_NS + np.rint(np.arange(n) * period).astype(np.int64)
+    stamps, keep, exposure = {}, {}, np.ones((n, len(ROLES)))
+    for c, role in enumerate(ROLES):
+        t = instants.copy()
+        if config.artifacts:
+            jitter = np.clip(rng.normal(0, config.jitter_ns, n), -3 * config.jitter_ns, 3 * config.jitter_ns)
+            t = t + np.rint(jitter).astype(np.int64) + (config.phase_offset_ns if role == "eye_right" else 0)
+            exposure[:, c] = 1 + rng.normal(0, config.exposure_sigma, n)
+            flicker = rng.random(n) < config.flicker_rate
+            exposure[flicker, c] *= rng.uniform(*config.flicker_range, int(flicker.sum()))
+        stamps[role] = t
+        keep[role] = rng.random(n) >= config.effective_drop_rate
+
+    info = hmdtrack.RecordingInfo()
+    info.domain = config.domain
+    info.headset_id = f"sim-{config.identity}"
+    slip_mm = float(np.linalg.norm(T_slip[:3, 3]) * 1e3)
+    slip_deg = float(np.rad2deg(np.arccos(np.clip((np.trace(T_slip[:3, :3]) - 1) / 2, -1, 1))))
+    info.metadata = {
+        "simulator": "hmdtrack simulate", "simulator_version": SIMULATOR_VERSION, "domain": config.domain,
+        "seed": str(config.seed), "identity": str(config.identity), "frames": str(n), "fps": f"{fps:g}",
+        "clean": str(config.clean).lower(), "drop_rate": f"{config.effective_drop_rate:g}",
+        "slip_translation_mm": f"{slip_mm:.6f}", "slip_rotation_deg": f"{slip_deg:.6f}",
+        **idt.as_metadata(),
+    }
+    workers = config.workers or os.cpu_count() or 1
+    with hmdtrack.RecordingWriter(str(config.out), info) as writer:
+        for role in ROLES:
+            cam = hmdtrack.CameraInfo()
+            cam.role = role
+            cam.width, cam.height, cam.rate_hz = config.width, config.height, fps
+            cam.intrinsics = nominal[role].intrinsics
+            cam.distortion = [float(v) for v in nominal[role].dist]
+            # T_BS: where the headset's design puts the camera (body = head, nominal fit). The truth,
+            # slip included, is in groundtruth/T_head_cam.yaml.
+            cam.T_BS = [float(v) for v in nominal[role].T_head_cam.ravel()]
+            writer.add_camera(cam)
+        jobs = ((i, states[i], exposure[i]) for i in range(n))
+        bar = _progress(n, config)
+        if workers > 1:
+            ctx = multiprocessing.get_context("fork")
+            with ctx.Pool(workers, initializer=_init_worker, initargs=(config, cameras)) as pool:
+                for i, images in pool.imap(_render_frame, jobs, chunksize=4):
+                    _write(writer, i, images, stamps, keep)
+                    bar.update(1)
+        else:
+            _init_worker(config, cameras)
+            for job in jobs:
+                i, images = _render_frame(job)
+                _write(writer, i, images, stamps, keep)
+                bar.update(1)
+        bar.close()
+        writer.write_groundtruth("z", [f"z{k}" for k in range(Z_DIM)], instants, z)
+        writer.write_groundtruth("expression", list(NAMES), instants, states)
+        writer.write_transforms("T_head_cam", {r: [float(v) for v in cameras[r].T_head_cam.ravel()] for r in ROLES})
+    return config.out
+
+
+def _write(writer, i, images, stamps, keep):
+    for c, role in enumerate(ROLES):
+        if keep[role][i]:
+            writer.write_frame(c, int(stamps[role][i]), images[c])
+
+
+def _progress(total, config):
+    try:
+        from tqdm import tqdm
+    except ImportError:  # tqdm is a dependency; without it, no bar
+        class _Silent:
+            def update(self, _):
+                pass
+
+            def close(self):
+                pass
+
+        return _Silent()
+    return tqdm(total=total, desc=f"simulate {config.domain}", unit="frame", file=sys.stderr,
+                disable=not config.progress)
