@@ -77,10 +77,11 @@ def _simulate(args: argparse.Namespace) -> int:
                            drop_rate=args.drop_rate, fps=args.fps, width=width, height=height, clean=args.clean,
                            workers=args.workers, progress=not args.quiet)
     try:
-        simulate(config)
+        config.validate()
     except ValueError as e:
         print(f"hmdtrack simulate: {e}", file=sys.stderr)
         return 2
+    simulate(config)
     print(f"wrote {args.out}", file=sys.stderr)
     return 0
 

@@ -60,8 +60,10 @@ def _speech(rng, frames, fps):
         t += length
         on = not on
     ramp = _gaussian_smooth(talking, 0.08 * fps)
-    syllables = np.abs(_bandpass(rng, frames, fps, 3.0, 7.0))
-    return ramp, np.clip(0.05 + 0.55 * ramp * syllables, 0.0, 1.0)
+    bp = _bandpass(rng, frames, fps, 3.0, 7.0)
+    syllables = np.sqrt(bp * bp + 0.1) - np.sqrt(0.1)  # a smooth |bp|: no kinks at the zero crossings
+    # Jaw speed in speech stays below ~150 mm/s: smoothing over ~20 ms removes the clip's corners.
+    return ramp, _gaussian_smooth(np.clip(0.05 + 0.4 * ramp * syllables, 0.0, 1.0), 0.02 * fps)
 
 
 def _gaussian_smooth(x, sigma):
@@ -134,7 +136,8 @@ def sample_trajectory(frames: int, fps: float, rng: np.random.Generator) -> np.n
     s[:, INDEX["jaw_open"]] = jaw
     vowel = _smooth_noise(rng, frames, fps, 0.15)
     s[:, INDEX["lip_stretch"]] = np.clip(0.3 + 0.3 * talking * vowel, 0, 1)
-    s[:, INDEX["pucker"]] = np.clip(0.5 * talking * np.maximum(0, -vowel) + _sparse_activation(rng, frames, fps, 1.0, 1.5), 0, 1)
+    pucker = 0.5 * talking * np.maximum(0, -vowel) + _sparse_activation(rng, frames, fps, 1.0, 1.5)
+    s[:, INDEX["pucker"]] = np.clip(pucker, 0, 1)
     s[:, INDEX["funnel"]] = np.clip(0.4 * talking * np.maximum(0, _smooth_noise(rng, frames, fps, 0.12)), 0, 1)
     smile = _sparse_activation(rng, frames, fps, 1.5, 0.4)
     asym = 0.2 * _smooth_noise(rng, frames, fps, 2.0)

@@ -318,10 +318,13 @@ class CameraRenderer:
 
     def _auto_exposure(self):
         """A fixed exposure for the session, as a camera's auto-exposure settles on a neutral face:
-        the 98th percentile of the neutral image maps to 200 of 255 (real) / 235 (synthetic)."""
+        the 98th percentile of the neutral image maps to 200 of 255 (real: the lids nearest the LEDs
+        and the glints may saturate, as they do in headset IR images); a rendering is exposed so that
+        its brightest diffuse surface (sclera, teeth) stays below white (99.9th percentile at 225)."""
         neutral = np.zeros(len(INDEX))
         image, _ = self._render_linear(neutral)
-        return (200.0 if self.domain == "real" else 235.0) / max(float(np.percentile(image, 98)), 1e-6)
+        target, percentile = (200.0, 98) if self.domain == "real" else (225.0, 99.9)
+        return target / max(float(np.percentile(image, percentile)), 1e-6)
 
     # ---- geometry -------------------------------------------------------------------------------
     def _face_hit(self, h):
