@@ -71,7 +71,7 @@ setup: setup-runtime $(VENV)/.stamp-dev
 # --- the two commands -----------------------------------------------------------------------------
 demo: setup-runtime
 	$(VENV)/bin/hmdtrack --version
-	$(VENV)/bin/hmdtrack run --recording tests/fixtures/pattern-real --model models/default
+	$(VENV)/bin/hmdtrack run --recording tests/fixtures/sim-real --model models/default
 
 test: setup lint test-cpp test-python
 

@@ -4,7 +4,10 @@
 One step = forward of E on a batch of headset frames, an L2 loss on mu_y, backward, Adam update: the
 encoder's share of a §5.1 training step (the decoder comes with the training issue).
 
-    .venv/bin/python scripts/bench_torch_training.py [--batch 16] [--steps 10]
+    .venv/bin/python scripts/bench_torch_training.py [--batch 16] [--steps 10] [--threads N]
+
+To compare with the reference BLAS, put Debian's libblas3/liblapack3 first on the library path:
+    LD_LIBRARY_PATH=/usr/lib/x86_64-linux-gnu/blas:/usr/lib/x86_64-linux-gnu/lapack .venv/bin/python ...
 """
 
 from __future__ import annotations
@@ -50,7 +53,10 @@ def main() -> None:
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--configs", nargs="+", default=list(CONFIGS))
+    p.add_argument("--threads", type=int, help="torch.set_num_threads (Debian's build defaults to 1)")
     args = p.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     out = {"torch": torch.__version__, "threads": torch.get_num_threads(), "batch": args.batch,
            "mkldnn": torch.backends.mkldnn.is_available()}
     for name in args.configs:

@@ -14,7 +14,7 @@ using namespace hmdtrack;
 
 namespace {
 
-const fs::path kRecording = fs::path(HMDTRACK_SOURCE_DIR) / "tests" / "fixtures" / "pattern-real";
+const fs::path kRecording = fs::path(HMDTRACK_SOURCE_DIR) / "tests" / "fixtures" / "sim-real";
 const fs::path kModel = fs::path(HMDTRACK_SOURCE_DIR) / "models" / "default";
 
 std::vector<TrackResult> run_all(const TrackerOptions& options = {}) {
@@ -42,12 +42,12 @@ TEST(Tracker, ReplaysTheBundledRecording) {
       EXPECT_LE(std::abs(r.skew_ns[k]), Synchronizer::tolerance_for_rate(90.0));
     }
   }
-  EXPECT_EQ(times.size(), 43u);  // 45 instants, 2 of them lose a frame
+  EXPECT_EQ(times.size(), 52u);  // 60 instants, 16 frames dropped by the simulated cameras
   EXPECT_TRUE(std::is_sorted(times.begin(), times.end()));
   const TrackerStats& s = tracker.stats();
-  EXPECT_EQ(s.results, 43u);
-  EXPECT_EQ(s.frames_in, 133u);
-  EXPECT_EQ(s.sync.unmatched, (std::array<std::uint64_t, 3>{1, 2, 1}));
+  EXPECT_EQ(s.results, 52u);
+  EXPECT_EQ(s.frames_in, 172u);
+  EXPECT_EQ(s.sync.unmatched, (std::array<std::uint64_t, 3>{5, 5, 6}));
   EXPECT_FALSE(tracker.manifest().trained);
   EXPECT_FALSE(tracker.next(r));  // stays at the end
 }

@@ -1,22 +1,26 @@
 # SPDX-License-Identifier: Apache-2.0
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 FIXTURES = REPO / "tests" / "fixtures"
-PATTERN_REAL = FIXTURES / "pattern-real"
+SIM_REAL = FIXTURES / "sim-real"
+SIM_SYNTHETIC = FIXTURES / "sim-synthetic"
 DEFAULT_MODEL = REPO / "models" / "default"
 
-sys.path.insert(0, str(REPO / "tests" / "tools"))
 
 
 @pytest.fixture
-def pattern_recording() -> Path:
-    return PATTERN_REAL
+def real_recording() -> Path:
+    return SIM_REAL
+
+
+@pytest.fixture
+def synthetic_recording() -> Path:
+    return SIM_SYNTHETIC
 
 
 @pytest.fixture

@@ -23,31 +23,31 @@ def test_version_names_both_libraries():
     assert f"ONNX Runtime {hmdtrack.onnxruntime_version()}" in p.stdout
 
 
-def test_run_prints_one_row_per_headset_frame_and_a_summary(pattern_recording, default_model):
-    p = hmdtrack_cli("run", "--recording", str(pattern_recording), "--model", str(default_model))
+def test_run_prints_one_row_per_headset_frame_and_a_summary(real_recording, default_model):
+    p = hmdtrack_cli("run", "--recording", str(real_recording), "--model", str(default_model))
     assert p.returncode == 0, p.stderr
     rows = [line for line in p.stdout.splitlines() if " z[0:4]= " in line]
-    sets = reference.complete_sets(pattern_recording)
+    sets = reference.complete_sets(real_recording)
     assert [int(r.split()[0]) for r in rows] == [s["mouth"][0] for s in sets]
-    assert "frames in: 133  headset frames out: 43  dropped: 4" in p.stdout
+    assert "frames in: 172  headset frames out: 52  dropped: 16" in p.stdout
     assert "untrained model" in p.stderr
 
 
-def test_run_writes_csv(tmp_path, pattern_recording, default_model):
+def test_run_writes_csv(tmp_path, real_recording, default_model):
     out = tmp_path / "z.csv"
-    p = hmdtrack_cli("run", "--recording", str(pattern_recording), "--model", str(default_model), "--out", str(out),
+    p = hmdtrack_cli("run", "--recording", str(real_recording), "--model", str(default_model), "--out", str(out),
                      "--quiet")
     assert p.returncode == 0, p.stderr
     lines = out.read_text().splitlines()
     assert lines[0] == "#timestamp [ns]," + ",".join(f"z{i}" for i in range(256))
     table = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
-    assert table.shape == (43, 257)
-    z = np.stack([r.z for r in hmdtrack.Tracker(str(pattern_recording), str(default_model))])
+    assert table.shape == (52, 257)
+    z = np.stack([r.z for r in hmdtrack.Tracker(str(real_recording), str(default_model))])
     np.testing.assert_allclose(table[:, 1:], z, rtol=1e-7, atol=1e-9)  # %.9g keeps float32 exact
 
 
-def test_deleted_png_fails_naming_file_and_line(tmp_path, pattern_recording, default_model):
-    rec = copy_tree(pattern_recording, tmp_path / "rec")
+def test_deleted_png_fails_naming_file_and_line(tmp_path, real_recording, default_model):
+    rec = copy_tree(real_recording, tmp_path / "rec")
     csv = rec / "mav0" / "cam1" / "data.csv"
     victim = csv.read_text().splitlines()[5].split(",")[1]  # line 6
     (rec / "mav0" / "cam1" / "data" / victim).unlink()
@@ -57,8 +57,8 @@ def test_deleted_png_fails_naming_file_and_line(tmp_path, pattern_recording, def
     assert "Traceback" not in p.stderr
 
 
-def test_garbled_row_fails_naming_file_and_line(tmp_path, pattern_recording, default_model):
-    rec = copy_tree(pattern_recording, tmp_path / "rec")
+def test_garbled_row_fails_naming_file_and_line(tmp_path, real_recording, default_model):
+    rec = copy_tree(real_recording, tmp_path / "rec")
     csv = rec / "mav0" / "cam2" / "data.csv"
     lines = csv.read_text().splitlines()
     lines[9] = "12x45," + lines[9].split(",")[1]
@@ -68,8 +68,8 @@ def test_garbled_row_fails_naming_file_and_line(tmp_path, pattern_recording, def
     assert f"{csv}:10: timestamp '12x45' is not a non-negative integer" in p.stderr
 
 
-def test_corrupt_png_fails_naming_the_image(tmp_path, pattern_recording, default_model):
-    rec = copy_tree(pattern_recording, tmp_path / "rec")
+def test_corrupt_png_fails_naming_the_image(tmp_path, real_recording, default_model):
+    rec = copy_tree(real_recording, tmp_path / "rec")
     png = sorted((rec / "mav0" / "cam0" / "data").iterdir())[2]
     png.write_bytes(png.read_bytes()[:100])
     p = hmdtrack_cli("run", "--recording", str(rec), "--model", str(default_model))
@@ -77,12 +77,12 @@ def test_corrupt_png_fails_naming_the_image(tmp_path, pattern_recording, default
     assert f"{png}: cannot decode image" in p.stderr
 
 
-def test_tampered_model_is_refused(tmp_path, pattern_recording, default_model):
+def test_tampered_model_is_refused(tmp_path, real_recording, default_model):
     model = copy_tree(default_model, tmp_path / "model")
     A = np.load(model / "regressor_A.npy")
     A[0, 0] += 1.0
     np.save(model / "regressor_A.npy", A)
-    p = hmdtrack_cli("run", "--recording", str(pattern_recording), "--model", str(model))
+    p = hmdtrack_cli("run", "--recording", str(real_recording), "--model", str(model))
     assert p.returncode == 1
     assert "regressor_A.npy: sha256 is" in p.stderr
 

@@ -26,7 +26,7 @@ def test_default_package_within_budget(default_model):
     assert sum(f.stat().st_size for f in default_model.iterdir()) <= PACKAGE_BUDGET_BYTES
 
 
-def test_replacing_the_regressor_changes_z_and_keeps_the_encoder(tmp_path, pattern_recording, default_model):
+def test_replacing_the_regressor_changes_z_and_keeps_the_encoder(tmp_path, real_recording, default_model):
     model = copy_tree(default_model, tmp_path / "model")
     from hmdtrack_models import package
 
@@ -37,7 +37,7 @@ def test_replacing_the_regressor_changes_z_and_keeps_the_encoder(tmp_path, patte
     manifest["regressor"]["A"]["sha256"] = package.sha256(model / "regressor_A.npy")
     manifest["regressor"]["b"]["sha256"] = package.sha256(model / "regressor_b.npy")
     (model / "manifest.json").write_text(json.dumps(manifest))
-    r = next(iter(hmdtrack.Tracker(str(pattern_recording), str(model))))
+    r = next(iter(hmdtrack.Tracker(str(real_recording), str(model))))
     np.testing.assert_allclose(r.z, 2.0 * r.y + 0.5, rtol=1e-6)
 
 

@@ -10,10 +10,10 @@ import pytest
 import reference
 
 
-def test_one_z_per_complete_headset_frame_with_its_timestamps(pattern_recording, default_model):
-    results = list(hmdtrack.Tracker(str(pattern_recording), str(default_model)))
-    expected = reference.complete_sets(pattern_recording)
-    assert len(expected) == 43  # 45 instants, two of them lose a frame (tests/tools/pattern_recording.py)
+def test_one_z_per_complete_headset_frame_with_its_timestamps(real_recording, default_model):
+    results = list(hmdtrack.Tracker(str(real_recording), str(default_model)))
+    expected = reference.complete_sets(real_recording)
+    assert len(expected) == 52  # 60 instants, 16 frames dropped by the simulated cameras (DEVELOPERS.md)
     assert [r.timestamp for r in results] == [s["mouth"][0] for s in expected]
     for r, s in zip(results, expected):
         assert list(r.frame_timestamps) == [s[role][0] for role in hmdtrack.ROLES]
@@ -21,22 +21,22 @@ def test_one_z_per_complete_headset_frame_with_its_timestamps(pattern_recording,
         assert r.z.shape == (256,) and r.y.shape == (256,) and r.log_sigma.shape == (256,)
 
 
-def test_stats_count_every_frame(pattern_recording, default_model):
-    tracker = hmdtrack.Tracker(str(pattern_recording), str(default_model))
+def test_stats_count_every_frame(real_recording, default_model):
+    tracker = hmdtrack.Tracker(str(real_recording), str(default_model))
     n = sum(1 for _ in tracker)
     s = tracker.stats
     sync = s["sync"]
     assert s["results"] == n == sync["sets"]
-    reader = hmdtrack.RecordingReader(str(pattern_recording))
+    reader = hmdtrack.RecordingReader(str(real_recording))
     total = sum(reader.frame_count(c) for c in range(3))
     assert s["frames_in"] == total
     # Every frame either went into a set or was counted as dropped.
     assert 3 * n + sum(sync["unmatched"]) + sum(sync["out_of_order"]) + sum(sync["flushed"]) == total
 
 
-def test_z_matches_an_independent_python_pipeline(pattern_recording, default_model):
-    ours = list(hmdtrack.Tracker(str(pattern_recording), str(default_model), intra_op_threads=1))
-    ref = reference.run(pattern_recording, default_model)
+def test_z_matches_an_independent_python_pipeline(real_recording, default_model):
+    ours = list(hmdtrack.Tracker(str(real_recording), str(default_model), intra_op_threads=1))
+    ref = reference.run(real_recording, default_model)
     assert len(ours) == len(ref)
     worst = 0.0
     for r, (t, z) in zip(ours, ref):
@@ -50,8 +50,8 @@ def test_z_matches_an_independent_python_pipeline(pattern_recording, default_mod
     assert float(zs.std(axis=0).mean()) > 1e-3
 
 
-def test_preprocessor_matches_reference(pattern_recording, default_model):
-    reader = hmdtrack.RecordingReader(str(pattern_recording))
+def test_preprocessor_matches_reference(real_recording, default_model):
+    reader = hmdtrack.RecordingReader(str(real_recording))
     package = hmdtrack.ModelPackage.load(str(default_model))
     for cam in reader.cameras:
         spec = next(i for i in package.inputs if i["role"] == cam.role)
@@ -61,10 +61,10 @@ def test_preprocessor_matches_reference(pattern_recording, default_model):
         np.testing.assert_allclose(pre.run(img), want, atol=1e-5)
 
 
-def test_crop_changes_what_the_encoder_sees(pattern_recording, default_model):
-    full = next(iter(hmdtrack.Tracker(str(pattern_recording), str(default_model))))
-    crops = {"mouth": (10, 10, 64, 64)}
-    cropped = next(iter(hmdtrack.Tracker(str(pattern_recording), str(default_model), crops=crops)))
+def test_crop_changes_what_the_encoder_sees(real_recording, default_model):
+    full = next(iter(hmdtrack.Tracker(str(real_recording), str(default_model))))
+    crops = {"mouth": (20, 30, 80, 64)}
+    cropped = next(iter(hmdtrack.Tracker(str(real_recording), str(default_model), crops=crops)))
     assert not np.allclose(full.z, cropped.z)
-    with pytest.raises(hmdtrack.Error, match="not inside the 96x80 image"):
-        hmdtrack.Tracker(str(pattern_recording), str(default_model), crops={"mouth": (50, 50, 64, 64)})
+    with pytest.raises(hmdtrack.Error, match="not inside the 128x128 image"):
+        hmdtrack.Tracker(str(real_recording), str(default_model), crops={"mouth": (100, 100, 64, 64)})

@@ -21,6 +21,8 @@ Light:
 
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import cv2
 import numpy as np
 
@@ -187,6 +189,7 @@ MARCH_STEPS = 16
 BISECTIONS = 6
 GEOMETRY_STRIDE = 2  # rays marched per pixel along each axis: 1 in 2
 GEOMETRY_CACHE_STEP = 1 / 64  # expression parameters are quantized to this for the geometry cache
+GEOMETRY_CACHE_SIZE = 16  # entries (~4 MB each at 400x400): recent frames are what repeats
 Z_TOP, Z_BOTTOM = 0.05, -0.04  # the face lies between these planes (head frame)
 
 
@@ -229,7 +232,7 @@ class CameraRenderer:
         self.coarse = {"t_near": shrink(self.t_near), "t_far": shrink(self.t_far), "ax": self.ax, "ay": self.ay,
                        "bx": shrink(self.bx), "by": shrink(self.by), "dz": shrink(self.dz)}
         self.relevant = self._relevant_parameters()
-        self.geometry_cache: dict[tuple, tuple] = {}
+        self.geometry_cache: OrderedDict[tuple, tuple] = OrderedDict()  # least recently used first
         axis = camera.T_head_cam[:3, 2]
         cos_axis = np.clip(self.dx * axis[0] + self.dy * axis[1] + self.dz * axis[2], 0, 1)
         self.vignette = (cos_axis ** 4).astype(np.float32)
@@ -286,9 +289,11 @@ class CameraRenderer:
             labels = np.where(np.isfinite(t), labels, BACKGROUND).astype(np.uint8)
             tex = cv2.remap(self.texture, px, py, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             hit = (t, n, labels, tex)
-            if len(self.geometry_cache) > 256:
-                self.geometry_cache.clear()
             self.geometry_cache[key] = hit
+            if len(self.geometry_cache) > GEOMETRY_CACHE_SIZE:
+                self.geometry_cache.popitem(last=False)
+        else:
+            self.geometry_cache.move_to_end(key)
         return hit
 
     def _eye_static(self):
