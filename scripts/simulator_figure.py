@@ -11,7 +11,6 @@ import argparse
 
 import cv2
 import numpy as np
-
 from hmdtrack_models.sim import cameras, expression, identity, render
 
 TILE = 200
@@ -26,8 +25,8 @@ def main() -> None:
                               cameras.draw_slip(np.random.default_rng(0), 2.0, 1.0))
     neutral = np.zeros(len(expression.NAMES))
     talk = neutral.copy()
-    for name, v in (("jaw_open", 0.7), ("lip_stretch", 0.4), ("gaze_yaw", 0.5), ("gaze_pitch", 0.2), ("smile_left", 0.6),
-                    ("smile_right", 0.5), ("squint", 0.3)):
+    for name, v in (("jaw_open", 0.7), ("lip_stretch", 0.4), ("gaze_yaw", 0.5), ("gaze_pitch", 0.2),
+                    ("smile_left", 0.6), ("smile_right", 0.5), ("squint", 0.3)):
         talk[expression.INDEX[name]] = v
     tongue = neutral.copy()
     for name, v in (("jaw_open", 0.5), ("tongue_out", 0.9), ("gaze_yaw", -0.6), ("gaze_pitch", -0.3),

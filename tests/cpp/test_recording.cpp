@@ -44,7 +44,7 @@ fs::path write_small_recording(const fs::path& root) {
   info.headset_id = "test-headset";
   info.metadata["seed"] = "42";
   RecordingWriter w(root, info);
-  for (CameraRole role : kAllRoles) w.add_camera(camera(role));
+  for (CameraRole role : kHeadsetRoles) w.add_camera(camera(role));
   for (int i = 0; i < 4; ++i) {
     for (std::size_t c = 0; c < 3; ++c) w.write_frame(c, 1000000000LL + i * 11111111LL + static_cast<Timestamp>(c) * 1000, pattern(i + int(c)).view());
   }
@@ -81,7 +81,7 @@ TEST(Recording, RoundTrip) {
   ASSERT_EQ(r.cameras().size(), 3u);
   for (std::size_t c = 0; c < 3; ++c) {
     const CameraInfo& cam = r.cameras()[c];
-    const CameraInfo want = camera(kAllRoles[c]);
+    const CameraInfo want = camera(kHeadsetRoles[c]);
     EXPECT_EQ(cam.name, "cam" + std::to_string(c));
     EXPECT_EQ(cam.role, want.role);
     EXPECT_EQ(cam.width, kW);
@@ -208,7 +208,7 @@ TEST_F(CorruptRecording, MissingSensorYaml) {
 
 TEST_F(CorruptRecording, BadRoleInSensorYaml) {
   replace_in(cam(1) / "sensor.yaml", "role: eye_left", "role: nose");
-  EXPECT_NE(open_error().find("field 'role': expected mouth, eye_left or eye_right, got 'nose'"), std::string::npos) << open_error();
+  EXPECT_NE(open_error().find("field 'role': expected mouth, eye_left, eye_right or rig, got 'nose'"), std::string::npos) << open_error();
 }
 
 TEST_F(CorruptRecording, DuplicateRole) {
@@ -299,6 +299,21 @@ TEST_F(CorruptRecording, GroundTruthShortRow) {
   replace_in(root / "groundtruth" / "z.csv", ",3", "");
   RecordingReader r(root);
   EXPECT_NE(error_of([&] { r.read_groundtruth("z"); }).find("z.csv:3: expected 3 fields, got 2"), std::string::npos);
+}
+
+TEST(Recording, RigCamerasBesideTheHeadset) {
+  TempDir tmp;
+  RecordingWriter w(tmp.path() / "rec", RecordingInfo{});
+  for (CameraRole role : kHeadsetRoles) w.add_camera(camera(role));
+  w.add_camera(camera(CameraRole::rig));
+  w.add_camera(camera(CameraRole::rig));  // a rig has many cameras
+  for (std::size_t c = 0; c < 5; ++c) w.write_frame(c, 7, pattern(int(c)).view());
+  w.close();
+  RecordingReader r(tmp.path() / "rec");
+  ASSERT_EQ(r.cameras().size(), 5u);
+  EXPECT_EQ(r.cameras()[4].role, CameraRole::rig);
+  EXPECT_EQ(r.camera_for_role(CameraRole::rig), 3u);
+  EXPECT_EQ(r.camera_for_role(CameraRole::eye_right), 2u);
 }
 
 TEST(Recording, AcceptsOpenCvYamlDirective) {

@@ -32,7 +32,7 @@ std::vector<std::array<std::uint64_t, 3>> run(Synchronizer& s, const std::vector
 std::vector<Push> regular(int frames, std::int64_t jitter_ns = 0) {
   std::vector<Push> pushes;
   for (int i = 0; i < frames; ++i) {
-    for (CameraRole role : kAllRoles) {
+    for (CameraRole role : kHeadsetRoles) {
       // Deterministic jitter pattern, different per role: −j, 0, +j.
       const std::int64_t j = (static_cast<int>(role) - 1) * jitter_ns * ((i % 2) ? 1 : -1);
       pushes.push_back({role, i * kPeriod + j});

@@ -63,8 +63,8 @@ def test_preprocessor_matches_reference(real_recording, default_model):
 
 def test_crop_changes_what_the_encoder_sees(real_recording, default_model):
     full = next(iter(hmdtrack.Tracker(str(real_recording), str(default_model))))
-    crops = {"mouth": (20, 30, 80, 64)}
+    crops = {"mouth": (10, 20, 70, 60)}
     cropped = next(iter(hmdtrack.Tracker(str(real_recording), str(default_model), crops=crops)))
     assert not np.allclose(full.z, cropped.z)
-    with pytest.raises(hmdtrack.Error, match="not inside the 128x128 image"):
+    with pytest.raises(hmdtrack.Error, match="not inside the 96x96 image"):
         hmdtrack.Tracker(str(real_recording), str(default_model), crops={"mouth": (100, 100, 64, 64)})

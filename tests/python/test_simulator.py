@@ -210,8 +210,8 @@ def test_cli_and_bad_arguments(tmp_path):
     assert hmdtrack.RecordingReader(str(tmp_path / "x")).cameras[0].width == 32
     assert run("--out", str(tmp_path / "y"), "--size", "big").returncode == 2
     assert "--frames must be at least 1" in run("--out", str(tmp_path / "z"), "--frames", "0").stderr
-    p = run("--out", str(tmp_path / "w"), "--rig", "8")
-    assert p.returncode == 2 and "not implemented yet" in p.stderr
+    p = run("--out", str(tmp_path / "w"), "--calibration-board")
+    assert p.returncode == 2 and "needs capture-rig cameras" in p.stderr
     p = run("--out", str(tmp_path / "x"), "--frames", "2", "--quiet")  # exists already
     assert p.returncode == 1 and "already holds a recording" in p.stderr
 

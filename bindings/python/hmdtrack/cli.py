@@ -63,19 +63,18 @@ def _export(args: argparse.Namespace) -> int:
 def _simulate(args: argparse.Namespace) -> int:
     from hmdtrack_models.sim.session import SessionConfig, simulate
 
-    if args.rig is not None or args.calibration_board:
-        print("hmdtrack simulate: --rig and --calibration-board (capture rig and calibration sessions) are "
-              "not implemented yet (issue #3, item 7)", file=sys.stderr)
-        return 2
     try:
         width, height = (int(v) for v in args.size.lower().split("x"))
+        rig_width, rig_height = (int(v) for v in args.rig_size.lower().split("x"))
     except ValueError:
-        print(f"hmdtrack simulate: --size must be WIDTHxHEIGHT, got {args.size!r}", file=sys.stderr)
+        print(f"hmdtrack simulate: --size and --rig-size must be WIDTHxHEIGHT, got {args.size!r}, {args.rig_size!r}",
+              file=sys.stderr)
         return 2
     config = SessionConfig(out=args.out, domain=args.domain, frames=args.frames, seed=args.seed,
                            identity=args.identity, slip_mm=args.slip_mm, slip_deg=args.slip_deg,
                            drop_rate=args.drop_rate, fps=args.fps, width=width, height=height, clean=args.clean,
-                           workers=args.workers, progress=not args.quiet)
+                           workers=args.workers, progress=not args.quiet, rig=args.rig,
+                           calibration_board=args.calibration_board, rig_width=rig_width, rig_height=rig_height)
     try:
         config.validate()
     except ValueError as e:
@@ -112,8 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--fps", type=float, default=90.0)
     sim.add_argument("--size", default="400x400", help="camera resolution WIDTHxHEIGHT")
     sim.add_argument("--clean", action="store_true", help="no capture artifacts (jitter, offset, drops, flicker)")
-    sim.add_argument("--rig", type=int, help="capture-rig cameras (not yet implemented)")
-    sim.add_argument("--calibration-board", action="store_true", help="calibration session (not yet implemented)")
+    sim.add_argument("--rig", type=int, default=0,
+                     help="also record N capture-rig cameras (up to 40) around the head, in visible light")
+    sim.add_argument("--rig-size", default="1280x960", help="rig camera resolution WIDTHxHEIGHT")
+    sim.add_argument("--calibration-board", action="store_true",
+                     help="a calibration session: a ChArUco board moving through the face region, seen by the "
+                          "headset and the rig at once, the head moving in the rig (needs --rig)")
     sim.add_argument("--workers", type=int, default=0, help="render processes (0: one per CPU)")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(func=_simulate)

@@ -24,8 +24,14 @@ namespace {
 
 CameraRole role_arg(const std::string& name) {
   auto role = role_from_string(name);
-  if (!role) throw Error("unknown camera role '" + name + "' (expected mouth, eye_left or eye_right)");
+  if (!role) throw Error("unknown camera role '" + name + "' (expected mouth, eye_left, eye_right or rig)");
   return *role;
+}
+
+CameraRole headset_role_arg(const std::string& name) {
+  const CameraRole role = role_arg(name);
+  if (role == CameraRole::rig) throw Error("expected a headset camera role (mouth, eye_left or eye_right), got 'rig'");
+  return role;
 }
 
 PixelFormat format_arg(const std::string& name) {
@@ -103,7 +109,7 @@ nb::dict input_dict(const ModelInput& in) {
 
 std::map<CameraRole, CropBox> crops_arg(const std::map<std::string, std::array<int, 4>>& crops) {
   std::map<CameraRole, CropBox> out;
-  for (const auto& [role, box] : crops) out[role_arg(role)] = CropBox{box[0], box[1], box[2], box[3]};
+  for (const auto& [role, box] : crops) out[headset_role_arg(role)] = CropBox{box[0], box[1], box[2], box[3]};
   return out;
 }
 
@@ -224,7 +230,7 @@ NB_MODULE(_core, m) {
                           const std::string& pixel_format, std::optional<std::array<int, 4>> crop) {
             std::optional<CropBox> box;
             if (crop) box = CropBox{(*crop)[0], (*crop)[1], (*crop)[2], (*crop)[3]};
-            new (self) Preprocessor(p.manifest().input(role_arg(role)), width, height, format_arg(pixel_format), box);
+            new (self) Preprocessor(p.manifest().input(headset_role_arg(role)), width, height, format_arg(pixel_format), box);
           }, "package"_a, "role"_a, "width"_a, "height"_a, "pixel_format"_a = "gray8", "crop"_a = nb::none())
       .def("run", [](Preprocessor& p, const GrayArray& image) {
             std::vector<float> out(static_cast<size_t>(p.output_width()) * static_cast<size_t>(p.output_height()));
@@ -238,7 +244,7 @@ NB_MODULE(_core, m) {
           }, "package"_a, "intra_op_threads"_a = 0, "int8"_a = false)
       .def("run", [](Encoder& e, Tensor mouth, Tensor eye_left, Tensor eye_right) {
             const Tensor* inputs[3] = {&mouth, &eye_left, &eye_right};
-            for (CameraRole role : kAllRoles) {
+            for (CameraRole role : kHeadsetRoles) {
               const Tensor& t = *inputs[static_cast<size_t>(role)];
               if (t.size() != e.input_size(role)) {
                 throw Error("Encoder.run: input '" + std::string(to_string(role)) + "' has " + std::to_string(t.size()) +

@@ -32,13 +32,14 @@ INDEX = {name: i for i, name in enumerate(NAMES)}
 
 
 def _smooth_noise(rng: np.random.Generator, frames: int, fps: float, timescale_s: float) -> np.ndarray:
-    """Zero-mean, unit-variance noise low-passed by a Gaussian of `timescale_s`."""
+    """Zero-mean, unit-variance noise low-passed by a Gaussian of `timescale_s`. Scaled by the filter's
+    own gain, not by the sample's spread, so a short sequence is a piece of the same process."""
     sigma = max(timescale_s * fps, 0.5)
     pad = int(4 * sigma) + 1
     white = rng.standard_normal(frames + 2 * pad)
     k = np.exp(-0.5 * (np.arange(-pad, pad + 1) / sigma) ** 2)
-    smooth = np.convolve(white, k / k.sum(), mode="same")[pad:pad + frames]
-    return smooth / (smooth.std() + 1e-9) if frames > 1 else smooth
+    k /= np.sqrt(np.sum(k * k))
+    return np.convolve(white, k, mode="same")[pad:pad + frames]
 
 
 def _sparse_activation(rng, frames, fps, timescale_s, threshold):

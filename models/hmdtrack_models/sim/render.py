@@ -198,18 +198,21 @@ class CameraRenderer:
     the eyeball and lid spheres, whose centres are fixed in the head, lens vignetting, skin texture)
     is computed once; a frame costs a height-field march and the shading."""
 
-    def __init__(self, camera: Camera, identity: Identity, domain: str, eye_side: float | None,
+    def __init__(self, camera: Camera, identity: Identity, domain: str, eye_side: float | tuple | None,
                  grid_cells: int = 320):
+        """`eye_side`: the eye this camera sees (+1 the left one at +x, -1 the right), a tuple of both for
+        a camera that sees the whole face, or None."""
         if domain not in ("real", "synthetic"):
             raise ValueError(f"domain must be 'real' or 'synthetic', got {domain!r}")
-        self.camera, self.idt, self.domain, self.eye_side = camera, identity, domain, eye_side
+        self.camera, self.idt, self.domain = camera, identity, domain
+        self.eye_sides = () if eye_side is None else tuple(eye_side) if isinstance(eye_side, tuple) else (eye_side,)
         origin, d = camera.rays()
         self.o = origin
         self.dx, self.dy, self.dz = (np.ascontiguousarray(d[..., k], dtype=np.float32) for k in range(3))
         # Ray parameters where each ray crosses the top and bottom planes of the face's slab.
         dz = np.minimum(self.dz, -1e-3)
         self.t_near = np.maximum((Z_TOP - self.o[2]) / dz, 0).astype(np.float32)
-        self.t_far = np.minimum((Z_BOTTOM - self.o[2]) / dz, 0.25).astype(np.float32)
+        self.t_far = np.minimum((Z_BOTTOM - self.o[2]) / dz, self.t_near + 0.25).astype(np.float32)
         # Grid over the part of the face this camera sees.
         t0 = -self.o[2] / dz
         hx, hy = self.o[0] + t0 * self.dx, self.o[1] + t0 * self.dy
@@ -242,7 +245,7 @@ class CameraRenderer:
         self.leds = [camera.T_head_cam[:3, 3] + side * 0.006 * x_cam for side in (-1.0, 1.0)]
         self.led_axis = axis
         self.blur_sigma = 0.004 * camera.width
-        self.eye_static = self._eye_static() if eye_side is not None else None
+        self.eye_static = {side: self._eye_static(side) for side in self.eye_sides}
         self.gain = 1.0
         self.glint_level = 0.0
         self.glint_level = 4.0 * self._irradiance_p99()
@@ -296,9 +299,8 @@ class CameraRenderer:
             self.geometry_cache.move_to_end(key)
         return hit
 
-    def _eye_static(self):
+    def _eye_static(self, side):
         """Hits of every ray on the lid shell and the eyeball, fixed for the session."""
-        side = self.eye_side
         centre = np.array([side * self.idt.ipd / 2, 0.0, 0.0])
         R_lid = self.idt.eye_radius + LID_MARGIN
         t_lid = _sphere(self.o, self.dx, self.dy, self.dz, centre, R_lid)
@@ -376,10 +378,9 @@ class CameraRenderer:
         norm = np.sqrt(nx * nx + ny * ny + 1)
         return np.where(hit_full, t_full, np.float32(np.inf)), [nx / norm, ny / norm, 1 / norm], px, py
 
-    def _eye(self, eye: Eye, t, n, labels):
+    def _eye(self, eye: Eye, st: dict, t, n, labels, cornea_n):
         """Composites the eye over the face: lids where the shell is in front and outside the opening;
         cornea, iris, pupil and sclera through the opening. Works on the rays that can see the eye."""
-        st = self.eye_static
         idx = st["idx"]
         tf, lab = t.ravel(), labels.ravel()
         t_lid = st["t_lid"].ravel()[idx]
@@ -421,13 +422,13 @@ class CameraRenderer:
         tf[idx], lab[idx] = new_t, new_lab
         nl = [c.ravel()[idx] for c in st["n_lid"]]
         nb = [(pb[k] - eye.centre[k]) / eye.R for k in range(3)]
-        cornea_n = [np.zeros(tf.shape, np.float32) for _ in range(3)]
+        cornea_n = [c.ravel().copy() for c in cornea_n]
         n_out = []
         for k in range(3):
             nk = n[k].ravel().copy()
             nk[idx] = np.where(covered, nl[k], np.where(use_ball, nb[k], np.where(use_cap, g[k], nk[idx])))
             n_out.append(nk.reshape(t.shape))
-            cornea_n[k][idx] = np.where(use_cap, (pc[k] - cc[k]) / CORNEA_RADIUS, 0)
+            cornea_n[k][idx] = np.where(use_cap, (pc[k] - cc[k]) / CORNEA_RADIUS, cornea_n[k][idx])
             cornea_n[k] = cornea_n[k].reshape(t.shape)
         return tf.reshape(t.shape), n_out, lab.reshape(t.shape).astype(np.uint8), cornea_n
 
@@ -435,8 +436,11 @@ class CameraRenderer:
     def _render_linear(self, s):
         t, n, labels, tex = self._geometry(s)
         cornea_n = None
-        if self.eye_side is not None:
-            t, n, labels, cornea_n = self._eye(Eye(self.idt, self.eye_side, s), t, n, labels)
+        if self.eye_sides:
+            cornea_n = [np.zeros(t.shape, np.float32) for _ in range(3)]
+            for side in self.eye_sides:
+                eye = Eye(self.idt, side, s)
+                t, n, labels, cornea_n = self._eye(eye, self.eye_static[side], t, n, labels, cornea_n)
         t0 = np.where(np.isfinite(t), t, 0)
         p = [self.o[k] + t0 * d for k, d in enumerate((self.dx, self.dy, self.dz))]
         return self.gain * self._shade(p, n, labels, tex, cornea_n), labels

@@ -6,7 +6,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +17,7 @@ from .cameras import apply_slip, draw_slip, headset_cameras
 from .expression import NAMES, sample_trajectory
 from .identity import draw_identity
 from .render import CameraRenderer
+from .rig import BoardRenderer, BoardSpec, board_poses, head_poses, rig_cameras
 
 ROLES = ("mouth", "eye_left", "eye_right")
 EYE_SIDE = {"mouth": None, "eye_left": 1.0, "eye_right": -1.0}
@@ -39,6 +40,11 @@ class SessionConfig:
     clean: bool = False
     workers: int = 0                  # 0: one per CPU
     progress: bool = True
+    rig: int = 0                      # capture-rig cameras recorded beside the headset
+    calibration_board: bool = False   # a calibration session: a ChArUco board instead of the face
+    rig_width: int = 1280
+    rig_height: int = 960
+    board: BoardSpec = field(default_factory=BoardSpec)
 
     # Capture artifacts of the real domain (off with clean).
     jitter_ns: float = 150_000.0      # per-frame timestamp noise, standard deviation
@@ -60,6 +66,10 @@ class SessionConfig:
             raise ValueError("--drop-rate must be within [0, 1)")
         if self.slip_mm < 0 or self.slip_deg < 0:
             raise ValueError("--slip-mm and --slip-deg must not be negative")
+        if not 0 <= self.rig <= 40:
+            raise ValueError("--rig must be within 0..40 cameras")
+        if self.calibration_board and self.rig < 1:
+            raise ValueError("--calibration-board needs capture-rig cameras (--rig N)")
 
     @property
     def artifacts(self) -> bool:
@@ -91,22 +101,38 @@ def _keep_large_allocations() -> None:
 _worker: dict = {}
 
 
-def _init_worker(config: SessionConfig, cameras: dict) -> None:
+def _init_worker(config: SessionConfig, cameras: dict, rig: dict, T_rig_head: np.ndarray) -> None:
+    """Renderers for every camera, in recording order: the headset's, then the rig's."""
     _keep_large_allocations()
     idt = draw_identity(config.identity)
-    _worker["renderers"] = {r: CameraRenderer(cameras[r], idt, config.domain, EYE_SIDE[r]) for r in ROLES}
+    renderers = []
+    if config.calibration_board:
+        renderers += [BoardRenderer(cameras[r], config.board, ir=True) for r in ROLES]
+        renderers += [BoardRenderer(c, config.board, ir=False) for c in rig.values()]
+    else:
+        renderers += [CameraRenderer(cameras[r], idt, config.domain, EYE_SIDE[r]) for r in ROLES]
+        # The rig sees the face in visible light from where the (still) head puts it: its cameras
+        # in the head frame are T_head_rig · T_rig_cam.
+        T_head_rig = np.linalg.inv(T_rig_head[0])
+        for cam in rig.values():
+            in_head = type(cam)(cam.name, cam.width, cam.height, cam.K, cam.dist, T_head_rig @ cam.T_head_cam)
+            renderers.append(CameraRenderer(in_head, idt, "synthetic", (1.0, -1.0)))
+    _worker["renderers"] = renderers
     _worker["config"] = config
 
 
 def _render_frame(job):
-    """Frame i of every camera: uint8 images, in role order. Its noise comes from a generator of its own
-    (seed, frame, camera), so the result does not depend on which process rendered it."""
-    i, s, exposures = job
+    """Frame i of every camera: uint8 images, in recording order. Its noise comes from a generator of its
+    own (seed, frame, camera), so the result does not depend on which process rendered it."""
+    i, s, exposures, boards = job
     config = _worker["config"]
     out = []
-    for c, role in enumerate(ROLES):
+    for c, renderer in enumerate(_worker["renderers"]):
         rng = np.random.default_rng([config.seed, 7, i, c])
-        image, _ = _worker["renderers"][role].render(s, rng, exposures[c])
+        if config.calibration_board:
+            image = renderer.render(boards[0] if c < len(ROLES) else boards[1], rng)
+        else:
+            image, _ = renderer.render(s, rng, exposures[c] if c < len(ROLES) else 1.0)
         image += 0.5
         np.clip(image, 0, 255, out=image)
         out.append(image.astype(np.uint8))
@@ -126,6 +152,11 @@ def simulate(config: SessionConfig) -> Path:
     T_slip = draw_slip(np.random.default_rng([config.seed, 2]), config.slip_mm, config.slip_deg)
     nominal = headset_cameras(config.width, config.height, idt.ipd)
     cameras = apply_slip(nominal, T_slip)
+    rig = rig_cameras(config.rig, config.rig_width, config.rig_height) if config.rig else {}
+    T_rig_head = head_poses(np.random.default_rng([config.seed, 4]), n, fps, moving=config.calibration_board)
+    if config.calibration_board:
+        T_head_board = board_poses(np.random.default_rng([config.seed, 5]), n, fps, config.board)
+        T_rig_board = T_rig_head @ T_head_board
 
     rng = np.random.default_rng([config.seed, 3])
     period = 1e9 / fps
@@ -147,13 +178,19 @@ def simulate(config: SessionConfig) -> Path:
     info.headset_id = f"sim-{config.identity}"
     slip_mm = float(np.linalg.norm(T_slip[:3, 3]) * 1e3)
     slip_deg = float(np.rad2deg(np.arccos(np.clip((np.trace(T_slip[:3, :3]) - 1) / 2, -1, 1))))
-    info.metadata = {
+    metadata = {
         "simulator": "hmdtrack simulate", "simulator_version": SIMULATOR_VERSION, "domain": config.domain,
         "seed": str(config.seed), "identity": str(config.identity), "frames": str(n), "fps": f"{fps:g}",
         "clean": str(config.clean).lower(), "drop_rate": f"{config.effective_drop_rate:g}",
         "slip_translation_mm": f"{slip_mm:.6f}", "slip_rotation_deg": f"{slip_deg:.6f}",
         **idt.as_metadata(),
     }
+    if config.rig:
+        metadata["rig_cameras"] = str(config.rig)
+        metadata["session"] = "calibration" if config.calibration_board else "face"
+    if config.calibration_board:
+        metadata.update(config.board.as_metadata())
+    info.metadata = metadata  # (a property that converts: assign the whole map)
     workers = config.workers or os.cpu_count() or 1
     with hmdtrack.RecordingWriter(str(config.out), info) as writer:
         for role in ROLES:
@@ -166,31 +203,56 @@ def simulate(config: SessionConfig) -> Path:
             # slip included, is in groundtruth/T_head_cam.yaml.
             cam.T_BS = [float(v) for v in nominal[role].T_head_cam.ravel()]
             writer.add_camera(cam)
-        jobs = ((i, states[i], exposure[i]) for i in range(n))
+        for rc in rig.values():
+            cam = hmdtrack.CameraInfo()
+            cam.role = "rig"
+            cam.width, cam.height, cam.rate_hz = rc.width, rc.height, fps
+            cam.intrinsics = rc.intrinsics
+            cam.distortion = [float(v) for v in rc.dist]
+            cam.T_BS = [float(v) for v in rc.T_head_cam.ravel()]  # body = the rig: T_rig_cam
+            writer.add_camera(cam)
+        boards = (lambda i: (T_head_board[i], T_rig_board[i])) if config.calibration_board else (lambda i: None)
+        jobs = ((i, states[i], exposure[i], boards(i)) for i in range(n))
         bar = _progress(n, config)
         if workers > 1:
             ctx = multiprocessing.get_context("fork")
-            with ctx.Pool(workers, initializer=_init_worker, initargs=(config, cameras)) as pool:
+            with ctx.Pool(workers, initializer=_init_worker, initargs=(config, cameras, rig, T_rig_head)) as pool:
                 for i, images in pool.imap(_render_frame, jobs, chunksize=4):
-                    _write(writer, i, images, stamps, keep)
+                    _write(writer, i, images, stamps, keep, instants)
                     bar.update(1)
         else:
-            _init_worker(config, cameras)
+            _init_worker(config, cameras, rig, T_rig_head)
             for job in jobs:
                 i, images = _render_frame(job)
-                _write(writer, i, images, stamps, keep)
+                _write(writer, i, images, stamps, keep, instants)
                 bar.update(1)
         bar.close()
-        writer.write_groundtruth("z", [f"z{k}" for k in range(Z_DIM)], instants, z)
-        writer.write_groundtruth("expression", list(NAMES), instants, states)
+        if not config.calibration_board:
+            writer.write_groundtruth("z", [f"z{k}" for k in range(Z_DIM)], instants, z)
+            writer.write_groundtruth("expression", list(NAMES), instants, states)
         writer.write_transforms("T_head_cam", {r: [float(v) for v in cameras[r].T_head_cam.ravel()] for r in ROLES})
+        if config.rig:
+            # rig.yaml: T_rig_cam of every rig camera, by its folder name (intrinsics are in sensor.yaml).
+            names = [f"cam{len(ROLES) + k}" for k in range(len(rig))]
+            T_rig_cam = {nm: [float(v) for v in c.T_head_cam.ravel()] for nm, c in zip(names, rig.values())}
+            writer.write_transforms("rig", T_rig_cam)
+            writer.write_groundtruth("head_pose", _matrix_columns("T_rig_head"), instants, T_rig_head.reshape(n, 16))
+        if config.calibration_board:
+            writer.write_groundtruth("board_pose", _matrix_columns("T_rig_board"), instants, T_rig_board.reshape(n, 16))
     return config.out
 
 
-def _write(writer, i, images, stamps, keep):
-    for c, role in enumerate(ROLES):
-        if keep[role][i]:
-            writer.write_frame(c, int(stamps[role][i]), images[c])
+def _matrix_columns(name: str) -> list[str]:
+    """Column names of a 4x4 row-major matrix: NAME_00 .. NAME_33."""
+    return [f"{name}_{r}{c}" for r in range(4) for c in range(4)]
+
+
+def _write(writer, i, images, stamps, keep, instants):
+    for c, image in enumerate(images):
+        if c >= len(ROLES):  # rig cameras: genlocked to the session clock, none dropped
+            writer.write_frame(c, int(instants[i]), image)
+        elif keep[ROLES[c]][i]:
+            writer.write_frame(c, int(stamps[ROLES[c]][i]), image)
 
 
 def _progress(total, config):

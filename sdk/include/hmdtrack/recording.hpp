@@ -73,7 +73,7 @@ class RecordingReader {
   /// Cameras in folder order (cam0, cam1, ...).
   const std::vector<CameraInfo>& cameras() const { return cameras_; }
   const std::vector<FrameEntry>& frames(std::size_t camera) const;
-  /// Index of the camera with this role; throws if the recording has none.
+  /// Index of the camera with this headset role (the first rig camera for `rig`); throws if none.
   std::size_t camera_for_role(CameraRole role) const;
 
   /// Decodes frame `index` of `camera` into `out` (reallocating only if its size differs).

@@ -14,11 +14,13 @@ namespace hmdtrack {
 /// @brief Nanoseconds on one monotonic clock (ARCHITECTURE.md, "Time").
 using Timestamp = std::int64_t;
 
-/// @brief Which part of the face a headset camera sees (paper §5.1: H_t^m, H_t^l, H_t^r).
-enum class CameraRole : std::uint8_t { mouth = 0, eye_left = 1, eye_right = 2 };
+/// @brief What a camera of a recording is: a headset camera and the part of the face it sees (paper
+/// §5.1: H_t^m, H_t^l, H_t^r), or a camera of the multi-camera capture rig (calibration sessions).
+enum class CameraRole : std::uint8_t { mouth = 0, eye_left = 1, eye_right = 2, rig = 3 };
 
-inline constexpr std::array<CameraRole, 3> kAllRoles = {CameraRole::mouth, CameraRole::eye_left,
-                                                        CameraRole::eye_right};
+/// @brief The headset roles, in the order the encoder's branches take them.
+inline constexpr std::array<CameraRole, 3> kHeadsetRoles = {CameraRole::mouth, CameraRole::eye_left,
+                                                            CameraRole::eye_right};
 
 /// @brief "mouth", "eye_left", "eye_right".
 std::string_view to_string(CameraRole role);

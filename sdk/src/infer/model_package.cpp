@@ -70,15 +70,15 @@ ModelManifest parse_manifest(const std::string& text, const std::string& source)
   if (m.z_dim < 1 || m.z_dim > 65536) latent.fail("z", "expected 1..65536");
 
   std::vector<Fields> inputs = f.list_of_maps("inputs");
-  if (inputs.size() != kAllRoles.size()) f.fail("inputs", "expected one input per camera role (mouth, eye_left, eye_right), got " + std::to_string(inputs.size()));
-  m.inputs.resize(kAllRoles.size());
+  if (inputs.size() != kHeadsetRoles.size()) f.fail("inputs", "expected one input per camera role (mouth, eye_left, eye_right), got " + std::to_string(inputs.size()));
+  m.inputs.resize(kHeadsetRoles.size());
   std::set<CameraRole> seen;
   std::set<std::string> names;
   for (const Fields& in : inputs) {
     ModelInput input;
     const std::string role = in.string("role");
     auto parsed = role_from_string(role);
-    if (!parsed) in.fail("role", "expected mouth, eye_left or eye_right, got '" + role + "'");
+    if (!parsed || *parsed == CameraRole::rig) in.fail("role", "expected mouth, eye_left or eye_right, got '" + role + "'");
     if (!seen.insert(*parsed).second) in.fail("role", "'" + role + "' appears twice");
     input.role = *parsed;
     input.name = in.string("name");

@@ -31,7 +31,7 @@ struct Tracker::Impl {
 
   static std::int64_t tolerance(const RecordingReader& rec) {
     double rate = 0;
-    for (CameraRole role : kAllRoles) rate = std::max(rate, rec.cameras()[rec.camera_for_role(role)].rate_hz);
+    for (CameraRole role : kHeadsetRoles) rate = std::max(rate, rec.cameras()[rec.camera_for_role(role)].rate_hz);
     return Synchronizer::tolerance_for_rate(rate);
   }
 
@@ -41,8 +41,8 @@ struct Tracker::Impl {
         encoder(package, options.encoder),
         regressor(package),
         sync(tolerance(recording)) {
-    preprocessors.resize(kAllRoles.size());
-    for (CameraRole role : kAllRoles) {
+    preprocessors.resize(kHeadsetRoles.size());
+    for (CameraRole role : kHeadsetRoles) {
       const auto r = static_cast<std::size_t>(role);
       camera[r] = recording.camera_for_role(role);
       const CameraInfo& cam = recording.cameras()[camera[r]];
@@ -84,7 +84,7 @@ bool Tracker::next(TrackResult& out) {
   std::optional<SyncedSet> set = d.next_set();
   if (set) {
     // Only matched frames are decoded: sync needs timestamps alone.
-    for (CameraRole role : kAllRoles) {
+    for (CameraRole role : kHeadsetRoles) {
       const auto r = static_cast<std::size_t>(role);
       d.recording.read_image(d.camera[r], set->items[r].id, d.images[r]);
       d.preprocessors[r]->run(d.images[r].view(), d.encoder.input(role));

@@ -56,7 +56,7 @@ CameraInfo parse_sensor(const fs::path& file, const std::string& name) {
   if (f.has("sensor_type") && f.string("sensor_type") != "camera") f.fail("sensor_type", "expected 'camera'");
   const std::string role = f.string("role");
   auto parsed_role = role_from_string(role);
-  if (!parsed_role) f.fail("role", "expected mouth, eye_left or eye_right, got '" + role + "'");
+  if (!parsed_role) f.fail("role", "expected mouth, eye_left, eye_right or rig, got '" + role + "'");
   cam.role = *parsed_role;
   std::vector<double> res = f.numbers("resolution", 2);
   for (double v : res) {
@@ -158,7 +158,7 @@ RecordingReader::RecordingReader(const fs::path& root) : root_(root) {
   for (const auto& [index, name] : names) {
     const fs::path folder = body / name;
     CameraInfo cam = parse_sensor(folder / detail::kSensorFile, name);
-    if (!roles.insert(cam.role).second) {
+    if (cam.role != CameraRole::rig && !roles.insert(cam.role).second) {
       throw_field((folder / detail::kSensorFile).string(), "role", "role '" + std::string(to_string(cam.role)) + "' is already taken by another camera");
     }
     frames_.push_back(parse_data_csv(folder / detail::kDataCsv, folder / detail::kDataFolder));

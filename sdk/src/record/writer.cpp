@@ -128,7 +128,7 @@ std::size_t RecordingWriter::add_camera(CameraInfo camera) {
   }
   if (!(camera.rate_hz > 0)) throw Error("RecordingWriter::add_camera: rate_hz must be above 0");
   for (const auto& c : impl_->cameras) {
-    if (c.info.role == camera.role) throw Error("RecordingWriter::add_camera: role '" + std::string(to_string(camera.role)) + "' is already taken");
+    if (camera.role != CameraRole::rig && c.info.role == camera.role) throw Error("RecordingWriter::add_camera: role '" + std::string(to_string(camera.role)) + "' is already taken");
   }
   const std::size_t index = impl_->cameras.size();
   camera.name = "cam" + std::to_string(index);

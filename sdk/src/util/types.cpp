@@ -10,14 +10,16 @@ std::string_view to_string(CameraRole role) {
     case CameraRole::mouth: return "mouth";
     case CameraRole::eye_left: return "eye_left";
     case CameraRole::eye_right: return "eye_right";
+    case CameraRole::rig: return "rig";
   }
   return "unknown";
 }
 
 std::optional<CameraRole> role_from_string(std::string_view name) {
-  for (CameraRole role : kAllRoles) {
+  for (CameraRole role : kHeadsetRoles) {
     if (to_string(role) == name) return role;
   }
+  if (name == "rig") return CameraRole::rig;
   return std::nullopt;
 }
 
