@@ -94,20 +94,12 @@ std::vector<FrameEntry> parse_data_csv(const fs::path& file, const fs::path& dat
   if (!fs::is_regular_file(file)) throw Error(source + ": missing (expected '" + detail::kDataCsvHeader + "' and one row per frame)");
   const std::string text = detail::read_file(file);
   std::vector<FrameEntry> frames;
-  std::size_t line_no = 0;
-  std::size_t pos = 0;
   bool header_seen = false;
-  while (pos < text.size()) {
-    std::size_t eol = text.find('\n', pos);
-    std::string_view line(text.data() + pos, (eol == std::string::npos ? text.size() : eol) - pos);
-    pos = eol == std::string::npos ? text.size() : eol + 1;
-    ++line_no;
-    if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
-    if (line.empty()) continue;
+  detail::for_each_line(text, [&](std::size_t line_no, std::string_view line) {
     if (line.front() == '#') {
       if (line_no != 1) throw_at(source, line_no, "a comment line is allowed only as the header on line 1");
       header_seen = true;
-      continue;
+      return;
     }
     if (!header_seen) throw_at(source, line_no, std::string("expected the header '") + detail::kDataCsvHeader + "' first");
     auto fields = detail::split_fields(line, ',');
@@ -130,7 +122,7 @@ std::vector<FrameEntry> parse_data_csv(const fs::path& file, const fs::path& dat
       throw_at(source, line_no, "image " + (data_folder / entry.filename).string() + " does not exist");
     }
     frames.push_back(std::move(entry));
-  }
+  });
   if (!header_seen) throw_at(source, 1, std::string("expected the header '") + detail::kDataCsvHeader + "'");
   return frames;
 }
@@ -242,20 +234,12 @@ GroundTruthTable RecordingReader::read_groundtruth(const std::string& name) cons
   const std::string source = file.string();
   const std::string text = detail::read_file(file);
   GroundTruthTable table;
-  std::size_t line_no = 0;
-  std::size_t pos = 0;
-  while (pos < text.size()) {
-    std::size_t eol = text.find('\n', pos);
-    std::string_view line(text.data() + pos, (eol == std::string::npos ? text.size() : eol) - pos);
-    pos = eol == std::string::npos ? text.size() : eol + 1;
-    ++line_no;
-    if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
-    if (line.empty()) continue;
+  detail::for_each_line(text, [&](std::size_t line_no, std::string_view line) {
     auto fields = detail::split_fields(line, ',');
     if (line_no == 1) {
       if (line.front() != '#' || fields.size() < 2) throw_at(source, 1, "expected a header '#timestamp [ns],NAME,...'");
       for (std::size_t i = 1; i < fields.size(); ++i) table.columns.emplace_back(fields[i]);
-      continue;
+      return;
     }
     if (fields.size() != table.columns.size() + 1) {
       throw_at(source, line_no, "expected " + std::to_string(table.columns.size() + 1) + " fields, got " + std::to_string(fields.size()));
@@ -271,7 +255,7 @@ GroundTruthTable RecordingReader::read_groundtruth(const std::string& name) cons
       }
       table.values.push_back(v);
     }
-  }
+  });
   if (table.columns.empty()) throw_at(source, 1, "expected a header '#timestamp [ns],NAME,...'");
   return table;
 }
