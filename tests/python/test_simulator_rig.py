@@ -105,6 +105,14 @@ def test_face_session_with_rig_views(tmp_path):
     assert len(list(hmdtrack.Tracker(str(root), "models/default"))) == 2
 
 
+def test_rig_flag_defaults_to_eight_cameras():
+    from hmdtrack.cli import build_parser
+
+    assert build_parser().parse_args(["simulate", "--out", "x", "--rig"]).rig == 8
+    assert build_parser().parse_args(["simulate", "--out", "x", "--rig", "12"]).rig == 12
+    assert build_parser().parse_args(["simulate", "--out", "x"]).rig == 0
+
+
 def test_calibration_board_needs_a_rig(tmp_path):
     with pytest.raises(ValueError, match="needs capture-rig cameras"):
         SessionConfig(out=tmp_path / "x", calibration_board=True).validate()

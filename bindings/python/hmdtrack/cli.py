@@ -111,8 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--fps", type=float, default=90.0)
     sim.add_argument("--size", default="400x400", help="camera resolution WIDTHxHEIGHT")
     sim.add_argument("--clean", action="store_true", help="no capture artifacts (jitter, offset, drops, flicker)")
-    sim.add_argument("--rig", type=int, default=0,
-                     help="also record N capture-rig cameras (up to 40) around the head, in visible light")
+    sim.add_argument("--rig", type=int, nargs="?", const=8, default=0, metavar="N",
+                     help="also record N capture-rig cameras (8 if N is left out, up to 40) around the head")
     sim.add_argument("--rig-size", default="1280x960", help="rig camera resolution WIDTHxHEIGHT")
     sim.add_argument("--calibration-board", action="store_true",
                      help="a calibration session: a ChArUco board moving through the face region, seen by the "
