@@ -11,6 +11,7 @@ add_library(hmdtrack STATIC
   src/infer/npy.cpp
   src/infer/model_package.cpp
   src/infer/encoder.cpp
+  src/pipeline/headset_frames.cpp
   src/pipeline/tracker.cpp
 )
 add_library(hmdtrack::hmdtrack ALIAS hmdtrack)

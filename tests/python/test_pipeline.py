@@ -68,3 +68,20 @@ def test_crop_changes_what_the_encoder_sees(real_recording, default_model):
     assert not np.allclose(full.z, cropped.z)
     with pytest.raises(hmdtrack.Error, match="not inside the 96x96 image"):
         hmdtrack.Tracker(str(real_recording), str(default_model), crops={"mouth": (100, 100, 64, 64)})
+
+
+def test_headset_frames_are_what_the_encoder_is_fed(real_recording, default_model):
+    """HeadsetFrames (for training and debugging) yields the tracker's very inputs: running the encoder
+    on them gives the tracker's mu_y."""
+    package = hmdtrack.ModelPackage.load(str(default_model))
+    frames = list(hmdtrack.HeadsetFrames(str(real_recording), package.inputs))
+    results = list(hmdtrack.Tracker(str(real_recording), str(default_model)))
+    assert [f["timestamp"] for f in frames] == [r.timestamp for r in results]
+    encoder = hmdtrack.Encoder(package)
+    for f, r in zip(frames[:5], results[:5]):
+        x = f["inputs"]
+        assert x["mouth"].shape == (64, 64) and x["mouth"].dtype == np.float32
+        mu, _ = encoder.run(x["mouth"], x["eye_left"], x["eye_right"])
+        np.testing.assert_array_equal(mu, r.y)
+    with pytest.raises(hmdtrack.Error, match="one entry per role"):
+        hmdtrack.HeadsetFrames(str(real_recording), package.inputs[:2])

@@ -261,6 +261,64 @@ NB_MODULE(_core, m) {
                                   to_numpy(std::vector<float>(e.log_sigma(), e.log_sigma() + n)));
           }, "mouth"_a, "eye_left"_a, "eye_right"_a, "(mu_y, log_sigma_y) for one headset frame of input tensors.");
 
+  nb::class_<HeadsetFrameReader>(m, "HeadsetFrames",
+                                 "Deterministic replay of a recording as synced, preprocessed headset frames: exactly "
+                                 "the tensors the tracker feeds its encoder (for training, evaluation, debugging).")
+      .def("__init__", [](HeadsetFrameReader* self, const std::filesystem::path& recording, const nb::list& inputs,
+                          const std::map<std::string, std::array<int, 4>>& crops) {
+            std::vector<ModelInput> specs(kHeadsetRoles.size());
+            std::vector<bool> seen(kHeadsetRoles.size(), false);
+            for (nb::handle item : inputs) {
+              nb::dict d = nb::cast<nb::dict>(item);
+              ModelInput in;
+              in.role = headset_role_arg(nb::cast<std::string>(d["role"]));
+              in.name = d.contains("name") ? nb::cast<std::string>(d["name"]) : std::string(to_string(in.role));
+              in.width = nb::cast<int>(d["width"]);
+              in.height = nb::cast<int>(d["height"]);
+              in.normalization = {nb::cast<double>(d["mean"]), nb::cast<double>(d["std"])};
+              const auto r = static_cast<std::size_t>(in.role);
+              if (seen[r]) throw Error("HeadsetFrames: role '" + std::string(to_string(in.role)) + "' given twice");
+              seen[r] = true;
+              specs[r] = in;
+            }
+            for (bool s : seen) {
+              if (!s) throw Error("HeadsetFrames: `inputs` needs one entry per role: mouth, eye_left, eye_right");
+            }
+            const auto c = crops_arg(crops);
+            nb::gil_scoped_release release;
+            new (self) HeadsetFrameReader(recording, specs, c);
+          }, "recording"_a, "inputs"_a, "crops"_a = std::map<std::string, std::array<int, 4>>{},
+          "inputs: one dict per role with role, width, height, mean, std (ModelPackage.inputs has this form).")
+      .def("__iter__", [](nb::handle self) { return self; })
+      .def("__next__", [](HeadsetFrameReader& reader) {
+            std::array<std::vector<float>, 3> tensors;
+            for (const ModelInput& in : reader.inputs()) {
+              tensors[static_cast<size_t>(in.role)].resize(static_cast<size_t>(in.width) * static_cast<size_t>(in.height));
+            }
+            SyncedSet set;
+            bool more;
+            {
+              nb::gil_scoped_release release;
+              more = reader.next(set, {tensors[0].data(), tensors[1].data(), tensors[2].data()});
+            }
+            if (!more) throw nb::stop_iteration();
+            nb::dict inputs;
+            for (const ModelInput& in : reader.inputs()) {
+              const auto r = static_cast<size_t>(in.role);
+              inputs[std::string(to_string(in.role)).c_str()] =
+                  to_numpy(std::move(tensors[r]), {static_cast<size_t>(in.height), static_cast<size_t>(in.width)});
+            }
+            nb::dict frame;
+            frame["timestamp"] = set.timestamp;
+            frame["frame_timestamps"] = std::array<Timestamp, 3>{set.items[0].timestamp, set.items[1].timestamp, set.items[2].timestamp};
+            frame["frame_index"] = std::array<std::uint64_t, 3>{set.items[0].id, set.items[1].id, set.items[2].id};
+            frame["skew_ns"] = set.skew_ns;
+            frame["inputs"] = inputs;
+            return frame;
+          }, "{'timestamp', 'frame_timestamps', 'frame_index', 'skew_ns', 'inputs': {role: float32 [H, W]}}")
+      .def_prop_ro("sync_stats", [](const HeadsetFrameReader& r) { return sync_stats_dict(r.sync_stats()); })
+      .def_prop_ro("frames_in", &HeadsetFrameReader::frames_in);
+
   nb::class_<TrackResult>(m, "TrackResult", "The avatar code z for one headset frame H_t.")
       .def_ro("timestamp", &TrackResult::timestamp, "ns, of the headset frame's mouth image")
       .def_ro("frame_timestamps", &TrackResult::frame_timestamps, "ns, per role (mouth, eye_left, eye_right)")

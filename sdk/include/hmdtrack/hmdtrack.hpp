@@ -5,6 +5,7 @@
 
 #include "hmdtrack/encoder.hpp"
 #include "hmdtrack/error.hpp"
+#include "hmdtrack/headset_frames.hpp"
 #include "hmdtrack/image.hpp"
 #include "hmdtrack/model_package.hpp"
 #include "hmdtrack/preprocess.hpp"

@@ -45,9 +45,9 @@ struct TrackerOptions {
   std::map<CameraRole, CropBox> crops;
 };
 
-/// @brief Deterministic replay: every frame of the recording is read in timestamp order at the
-/// consumer's pace, none is dropped by the source; the synchronizer drops (and counts) only frames
-/// that have no partner on the other cameras.
+/// @brief Deterministic replay: HeadsetFrameReader (every frame read in timestamp order at the
+/// consumer's pace, none dropped by the source, the synchronizer dropping and counting only frames
+/// without partners) → encoder → regressor.
 class Tracker {
  public:
   Tracker(const std::filesystem::path& recording, const std::filesystem::path& model,
