@@ -1,0 +1,139 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The tracking VAE of §5.1: the decoder D(y, R), the linear map A_{y→z}, the loss of eq. 9 and the
+augmentation. The encoder E is in encoder.py.
+
+"The decoder network D is similar: three branches are created, with each branch consisting of a
+fully-connected layer followed by eight stride-2 transposed convolutions with each layer followed by
+a leaky ReLU with 0.2 leakiness. The first transposed convolution has 512 channels as input and this
+value halves every other transposed convolution. We condition the decoder by concatenating the
+conditioning variable R to every layer, replicating across all spatial dimensions for convolutional
+layers." (paper §5.1)
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .encoder import CONV_LAYERS, LEAKINESS, ROLES, HeadsetEncoder
+
+# eq. 9: λ_H ‖H − Ĥ‖² + λ_A ‖z − A y‖² + λ_Y KL
+LAMBDA_H, LAMBDA_A, LAMBDA_Y = 1.0, 0.1, 0.1
+
+
+def decoder_channels(base_width: int, layers: int = CONV_LAYERS) -> list[int]:
+    """Input channels of each transposed convolution (before R is appended): base, base, base/2, ..."""
+    return [max(1, base_width // 2 ** (i // 2)) for i in range(layers)]
+
+
+class DecoderBranch(nn.Module):
+    """FC(y ⊕ R) then eight stride-2 transposed convolutions, R appended to every layer's input.
+
+    Eight doublings take the FC's s×s map to 256·s; the branch starts from s = ceil(side / 256) and,
+    for an image that is not a multiple of 256, area-averages its output down to the image's size.
+    Every layer but the last is followed by LeakyReLU(0.2); the last gives the image itself
+    (normalized intensities, unbounded), so it is linear.
+    """
+
+    def __init__(self, height: int, width: int, latent_dim: int, base_width: int, kernel_size: int):
+        super().__init__()
+        self.height, self.width = height, width
+        self.start = (math.ceil(height / 2 ** CONV_LAYERS), math.ceil(width / 2 ** CONV_LAYERS))
+        channels = decoder_channels(base_width)
+        self.fc = nn.Linear(latent_dim + 1, channels[0] * self.start[0] * self.start[1])
+        padding, output_padding = (kernel_size - 1) // 2, kernel_size % 2  # out = 2 · in for k = 3 or 4
+        outs = [*channels[1:], 1]
+        self.convs = nn.ModuleList(
+            nn.ConvTranspose2d(c_in + 1, c_out, kernel_size, stride=2, padding=padding, output_padding=output_padding)
+            for c_in, c_out in zip(channels, outs)
+        )
+        self.channels0 = channels[0]
+
+    def forward(self, y: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
+        r = R.view(-1, 1).to(y.dtype)
+        x = F.leaky_relu(self.fc(torch.cat([y, r], dim=1)), LEAKINESS)
+        x = x.view(-1, self.channels0, *self.start)
+        for i, conv in enumerate(self.convs):
+            plane = r.view(-1, 1, 1, 1).expand(-1, 1, x.shape[2], x.shape[3])
+            x = conv(torch.cat([x, plane], dim=1))
+            if i < len(self.convs) - 1:
+                x = F.leaky_relu(x, LEAKINESS)
+        if x.shape[2:] != (self.height, self.width):
+            x = F.adaptive_avg_pool2d(x, (self.height, self.width))
+        return x
+
+
+class HeadsetDecoder(nn.Module):
+    """D(y, R) → (Ĥ^m, Ĥ^l, Ĥ^r); R = 1 for real headset frames, 0 for synthetic ones."""
+
+    def __init__(self, output_sizes: dict[str, tuple[int, int]], latent_dim: int = 256, base_width: int = 512,
+                 kernel_size: int = 4):
+        super().__init__()
+        self.branches = nn.ModuleDict(
+            {role: DecoderBranch(*output_sizes[role], latent_dim, base_width, kernel_size) for role in ROLES}
+        )
+
+    def forward(self, y: torch.Tensor, R: torch.Tensor) -> dict[str, torch.Tensor]:
+        return {role: branch(y, R) for role, branch in self.branches.items()}
+
+
+class TrackingVAE(nn.Module):
+    """E, D and A_{y→z} trained together (eq. 9)."""
+
+    def __init__(self, encoder: HeadsetEncoder, decoder: HeadsetDecoder, z_dim: int = 256):
+        super().__init__()
+        self.encoder, self.decoder = encoder, decoder
+        self.A = nn.Linear(encoder.latent_dim, z_dim)  # z = A y + b
+
+    def forward(self, H: dict[str, torch.Tensor], R: torch.Tensor, sample: bool = True):
+        mu, log_sigma = self.encoder(*(H[r] for r in ROLES))
+        y = mu + torch.exp(log_sigma) * torch.randn_like(mu) if sample else mu  # reparameterization
+        return {"H_hat": self.decoder(y, R), "mu": mu, "log_sigma": log_sigma, "y": y, "z_hat": self.A(y)}
+
+
+def loss_eq9(H: dict[str, torch.Tensor], out: dict, z: torch.Tensor, synthetic: torch.Tensor,
+             lambdas: tuple[float, float, float] = (LAMBDA_H, LAMBDA_A, LAMBDA_Y)):
+    """λ_H ‖H − Ĥ‖² + λ_A ‖z − A y‖² + λ_Y KL(N(mu, σ) ‖ N(0, I)), λ = (1, 0.1, 0.1) (paper §5.1).
+
+    Each term is a mean (over pixels and roles; over the z dimensions and the synthetic frames; over
+    the latent dimensions), so the paper's λs weigh terms of like scale whatever the image size. The
+    A term uses synthetic frames only — z is known only for them — and real frames' z may be NaN.
+    Returns (total, {"H": ..., "A": ..., "KL": ...}).
+    """
+    recon = torch.stack([F.mse_loss(out["H_hat"][r], H[r]) for r in ROLES]).mean()
+    mask = synthetic.bool().view(-1, 1)
+    # Real frames' z is unknown (NaN): replace it before subtracting, since a NaN in the branch that
+    # torch.where drops still poisons the gradient.
+    z_known = torch.where(mask, z, out["z_hat"].detach())
+    sq = torch.where(mask, (z_known - out["z_hat"]) ** 2, torch.zeros_like(out["z_hat"]))
+    n_syn = mask.sum()
+    a_term = sq.sum() / (n_syn * z.shape[1]).clamp(min=1)
+    mu, log_sigma = out["mu"], out["log_sigma"]
+    kl = (0.5 * (mu ** 2 + torch.exp(2 * log_sigma) - 1 - 2 * log_sigma)).mean()
+    l_h, l_a, l_y = lambdas
+    total = l_h * recon + l_a * a_term + l_y * kl
+    return total, {"H": recon.detach(), "A": a_term.detach(), "KL": kl.detach()}
+
+
+def augment(x: torch.Tensor, generator: torch.Generator, *, mean: float = 0.5, std: float = 0.5,
+            max_shift: float = 0.05, max_scale: float = 0.1, max_rotation_deg: float = 10.0,
+            max_gain: float = 0.15) -> torch.Tensor:
+    """The paper's augmentation: "a random translation, scaling, and rotation crop on the images" and a
+    random scaling of "the intensity values". x: [N, 1, H, W] normalized as x = (p − mean) / std; each
+    image gets its own affine map (shift as a fraction of the side) and gain on p."""
+    n = x.shape[0]
+    u = lambda: 2 * torch.rand(n, generator=generator) - 1  # noqa: E731  uniform in [-1, 1]
+    angle = torch.deg2rad(max_rotation_deg * u())
+    scale = 1 + max_scale * u()
+    tx, ty = 2 * max_shift * u(), 2 * max_shift * u()  # affine_grid works in [-1, 1] coordinates
+    cos, sin = torch.cos(angle) / scale, torch.sin(angle) / scale
+    theta = torch.stack([torch.stack([cos, -sin, tx], 1), torch.stack([sin, cos, ty], 1)], 1).to(x.dtype)
+    grid = F.affine_grid(theta, list(x.shape), align_corners=False)
+    background = -mean / std  # p = 0 outside the image
+    warped = F.grid_sample(x - background, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+    warped = warped + background
+    gain = (1 + max_gain * u()).to(x.dtype).view(-1, 1, 1, 1)
+    return (gain * (warped * std + mean) - mean) / std

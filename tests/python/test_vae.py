@@ -1,0 +1,118 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The tracking VAE's pieces (§5.1): decoder architecture, loss eq. 9, augmentation, that it learns."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from hmdtrack_models.encoder import ROLES, HeadsetEncoder  # noqa: E402
+from hmdtrack_models.vae import HeadsetDecoder, TrackingVAE, augment, decoder_channels, loss_eq9  # noqa: E402
+
+SMALL = {"mouth": (32, 48), "eye_left": (32, 32), "eye_right": (32, 32)}
+
+
+def small_vae(seed=0):
+    torch.manual_seed(seed)
+    enc = HeadsetEncoder(SMALL, base_width=4, kernel_size=3)
+    dec = HeadsetDecoder(SMALL, base_width=16, kernel_size=4)
+    return TrackingVAE(enc, dec)
+
+
+def test_decoder_follows_the_paper():
+    d = HeadsetDecoder({r: (256, 256) for r in ROLES})  # paper size
+    for role in ROLES:
+        b = d.branches[role]
+        convs = [m for m in b.modules() if isinstance(m, torch.nn.ConvTranspose2d)]
+        assert len(convs) == 8 and all(c.stride == (2, 2) for c in convs)
+        # 512 input channels halving every other layer, + 1 for R on every layer.
+        assert [c.in_channels for c in convs] == [513, 513, 257, 257, 129, 129, 65, 65]
+        assert [c.out_channels for c in convs] == [512, 256, 256, 128, 128, 64, 64, 1]
+        assert b.fc.in_features == 257  # y ⊕ R
+    assert not any(isinstance(m, (torch.nn.BatchNorm2d, torch.nn.InstanceNorm2d, torch.nn.GroupNorm,
+                                  torch.nn.LayerNorm)) for m in d.modules())
+    assert decoder_channels(16) == [16, 16, 8, 8, 4, 4, 2, 2]
+    with torch.no_grad():
+        out = HeadsetDecoder(SMALL, base_width=8)(torch.zeros(2, 256), torch.tensor([0.0, 1.0]))
+    assert {r: tuple(v.shape) for r, v in out.items()} == {r: (2, 1, *SMALL[r]) for r in ROLES}
+
+
+def test_decoder_is_conditioned_on_R():
+    torch.manual_seed(0)
+    d = HeadsetDecoder(SMALL, base_width=8)
+    y = torch.randn(1, 256)
+    with torch.no_grad():
+        real, syn = d(y, torch.ones(1)), d(y, torch.zeros(1))
+    assert not torch.allclose(real["mouth"], syn["mouth"])
+
+
+def test_loss_against_hand_computed_values():
+    H = {r: torch.zeros(2, 1, 1, 2) for r in ROLES}
+    H_hat = {r: torch.ones(2, 1, 1, 2) * (i + 1) for i, r in enumerate(ROLES)}  # errors 1, 2, 3
+    mu = torch.tensor([[1.0, 0.0], [0.0, 0.0]])
+    log_sigma = torch.tensor([[0.0, np.log(2.0)], [0.0, 0.0]], dtype=torch.float32)
+    z = torch.tensor([[1.0, 2.0, 3.0], [float("nan")] * 3])  # the second frame is real: z unknown
+    z_hat = torch.tensor([[0.0, 2.0, 5.0], [9.0, 9.0, 9.0]])
+    out = {"H_hat": H_hat, "mu": mu, "log_sigma": log_sigma, "z_hat": z_hat}
+    total, parts = loss_eq9(H, out, z, synthetic=torch.tensor([1.0, 0.0]))
+    recon = (1 + 4 + 9) / 3  # mean over roles of per-pixel squared error
+    a_term = (1 + 0 + 4) / 3  # the synthetic frame only, mean over z's dimensions
+    # KL per dim: 0.5 (mu² + σ² − 1 − 2 log σ): [0.5, 0.5 (4 − 1 − 2 ln 2)], [0, 0]
+    kl = (0.5 + 0.5 * (3 - 2 * np.log(2.0))) / 4
+    assert parts["H"].item() == pytest.approx(recon)
+    assert parts["A"].item() == pytest.approx(a_term)
+    assert parts["KL"].item() == pytest.approx(kl, rel=1e-6)
+    assert total.item() == pytest.approx(1.0 * recon + 0.1 * a_term + 0.1 * kl, rel=1e-6)
+
+
+def test_A_term_is_zero_on_real_frames():
+    vae = small_vae()
+    H = {r: torch.randn(3, 1, *SMALL[r]) for r in ROLES}
+    out = vae(H, torch.ones(3))
+    z = torch.full((3, 256), float("nan"))  # no z for real frames
+    total, parts = loss_eq9(H, out, z, synthetic=torch.zeros(3))
+    assert parts["A"].item() == 0.0 and torch.isfinite(total)
+    total.backward()
+    assert vae.A.weight.grad is None or float(vae.A.weight.grad.abs().sum()) == 0.0
+
+
+def test_a_few_steps_lower_the_loss():
+    vae = small_vae(1)
+    g = torch.Generator().manual_seed(0)
+    # Images with structure to learn: smooth ramps whose direction and contrast vary by frame.
+    yy, xx = torch.meshgrid(torch.linspace(-1, 1, 32), torch.linspace(-1, 1, 48), indexing="ij")
+    a, b = torch.rand(8, 1, 1, 1, generator=g), torch.rand(8, 1, 1, 1, generator=g)
+    ramp = a * xx + b * yy
+    H = {"mouth": ramp, "eye_left": ramp[..., :32], "eye_right": -ramp[..., 16:]}
+    z = torch.randn(8, 256, generator=g)
+    R = torch.tensor([0.0, 1.0] * 4)
+    opt = torch.optim.Adam(vae.parameters(), lr=1e-3)
+    losses, recon = [], []
+    for _ in range(40):
+        opt.zero_grad()
+        total, parts = loss_eq9(H, vae(H, R), z, synthetic=1 - R)
+        total.backward()
+        opt.step()
+        losses.append(total.item())
+        recon.append(parts["H"].item())
+    # Measured: 0.30 -> 0.25 over 40 steps at this size; a broken gradient leaves it flat or rising.
+    assert np.mean(losses[-5:]) < 0.9 * np.mean(losses[:5])
+    assert np.mean(recon[-5:]) < 0.95 * np.mean(recon[:5])
+
+
+def test_augmentation():
+    g = torch.Generator().manual_seed(0)
+    x = torch.rand(4, 1, 24, 24, generator=g) * 2 - 1
+    same = augment(x, g, max_shift=0, max_scale=0, max_rotation_deg=0, max_gain=0)
+    torch.testing.assert_close(same, x, atol=1e-5, rtol=0)
+    moved = augment(x, torch.Generator().manual_seed(1))
+    assert moved.shape == x.shape and not torch.allclose(moved, x)
+    # Gain alone scales the intensity p = x·std + mean.
+    flat = torch.full((2, 1, 8, 8), 0.2)
+    gained = augment(flat, torch.Generator().manual_seed(2), max_shift=0, max_scale=0, max_rotation_deg=0)
+    p = gained * 0.5 + 0.5
+    ratio = p / (0.2 * 0.5 + 0.5)
+    assert torch.allclose(ratio, ratio[:, :, :1, :1].expand_as(ratio), atol=1e-5)
+    assert float((ratio - 1).abs().max()) <= 0.15 + 1e-6
