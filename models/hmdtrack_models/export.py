@@ -56,11 +56,28 @@ def untrained(seed: int, input_size: int, base_width: int, kernel_size: int, z_d
     return encoder, regressor.weight.detach().numpy(), regressor.bias.detach().numpy()
 
 
+def export_checkpoint(checkpoint: Path, out: Path, name: str) -> Path:
+    """A trained package from a training checkpoint: the encoder and A_{y→z} (the decoder stays behind)."""
+    from .train import load_checkpoint
+
+    model, config, step = load_checkpoint(checkpoint)
+    A = model.A.weight.detach().numpy()
+    b = model.A.bias.detach().numpy()
+    kind = "synthetic-only baseline (no real frames, no decoder)" if config.baseline else "tracking VAE (eq. 9)"
+    desc = (f"{kind}, {step} steps, {config.input_size}x{config.input_size} inputs, encoder base width "
+            f"{config.base_width}, kernel {config.kernel_size}; trained on {len(config.synthetic)} synthetic and "
+            f"{0 if config.baseline else len(config.real)} real recordings")
+    return write_package(out, model.encoder, A, b, name=name, trained=True, description=desc)
+
+
 def export_main(args: argparse.Namespace) -> int:
     if args.checkpoint is not None:
-        print("hmdtrack export CHECKPOINT: training checkpoints come with the training issue (#4) and are "
-              "not implemented yet; use --init-seed N for an untrained package", file=sys.stderr)
-        return 2
+        if args.init_seed is not None:
+            print("hmdtrack export: give a CHECKPOINT or --init-seed N, not both", file=sys.stderr)
+            return 2
+        export_checkpoint(args.checkpoint, args.out, args.name)
+        print(f"wrote {args.out}")
+        return 0
     if args.init_seed is None:
         print("hmdtrack export: give a CHECKPOINT or --init-seed N", file=sys.stderr)
         return 2

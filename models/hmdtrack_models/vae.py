@@ -88,9 +88,16 @@ class TrackingVAE(nn.Module):
         self.encoder, self.decoder = encoder, decoder
         self.A = nn.Linear(encoder.latent_dim, z_dim)  # z = A y + b
 
-    def forward(self, H: dict[str, torch.Tensor], R: torch.Tensor, sample: bool = True):
+    def forward(self, H: dict[str, torch.Tensor], R: torch.Tensor, sample: bool = True,
+                generator: torch.Generator | None = None):
+        """`generator` draws the reparameterization noise (training passes its per-step generator, so a
+        resumed run draws what the uninterrupted one would have)."""
         mu, log_sigma = self.encoder(*(H[r] for r in ROLES))
-        y = mu + torch.exp(log_sigma) * torch.randn_like(mu) if sample else mu  # reparameterization
+        if sample:  # reparameterization: y = mu + sigma * eps
+            eps = torch.randn(mu.shape, generator=generator, dtype=mu.dtype).to(mu.device)
+            y = mu + torch.exp(log_sigma) * eps
+        else:
+            y = mu
         return {"H_hat": self.decoder(y, R), "mu": mu, "log_sigma": log_sigma, "y": y, "z_hat": self.A(y)}
 
 

@@ -60,6 +60,43 @@ def _export(args: argparse.Namespace) -> int:
     return export_main(args)
 
 
+def _train(args: argparse.Namespace) -> int:
+    try:
+        from hmdtrack_models.train import TrainConfig, train
+    except ImportError as e:  # torch is an optional dependency
+        print(f"hmdtrack train needs PyTorch (pip install 'hmdtrack[models]'): {e}", file=sys.stderr)
+        return 2
+
+    config = TrainConfig(real=[str(p) for p in args.real], synthetic=[str(p) for p in args.synthetic],
+                         out=str(args.out), steps=args.steps, batch=args.batch, lr=args.lr, seed=args.seed,
+                         input_size=args.input_size, base_width=args.base_width, kernel_size=args.kernel_size,
+                         decoder_width=args.decoder_width, device=args.device,
+                         checkpoint_every=args.checkpoint_every, baseline=args.baseline, threads=args.threads)
+    try:
+        path = train(config, resume=args.resume, progress=not args.quiet)
+    except ValueError as e:
+        print(f"hmdtrack train: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    import json
+
+    from hmdtrack_models.evaluate import evaluate
+
+    report = evaluate([str(m) for m in args.model], str(args.recording))
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(f"{report['recording']} ({report['domain']}): {report['frames']} frames")
+        for m in report["models"]:
+            print(f"  {m['path']}: r2 {m['r2']:.4f}  nmse {m['nmse']:.4f}  "
+                  f"per-dim r2 median {m['per_dim_r2_median']:.4f}")
+    return 0
+
+
 def _simulate(args: argparse.Namespace) -> int:
     from hmdtrack_models.sim.session import SessionConfig, simulate
 
@@ -120,6 +157,32 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--workers", type=int, default=0, help="render processes (0: one per CPU)")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(func=_simulate)
+
+    tr = sub.add_parser("train", help="train the tracking VAE (eq. 9) or the synthetic-only baseline (needs PyTorch)")
+    tr.add_argument("--real", type=Path, nargs="+", default=[], help="real-domain recordings (no z needed)")
+    tr.add_argument("--synthetic", type=Path, nargs="+", required=True, help="synthetic recordings with z.csv")
+    tr.add_argument("--out", type=Path, required=True, help="training folder: checkpoint.pt, metrics.csv")
+    tr.add_argument("--steps", type=int, default=1000)
+    tr.add_argument("--batch", type=int, default=16)
+    tr.add_argument("--lr", type=float, default=2e-4)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--input-size", type=int, default=64)
+    tr.add_argument("--base-width", type=int, default=16)
+    tr.add_argument("--kernel-size", type=int, default=3)
+    tr.add_argument("--decoder-width", type=int, default=64)
+    tr.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    tr.add_argument("--checkpoint-every", type=int, default=200)
+    tr.add_argument("--baseline", action="store_true", help="synthetic frames only, no decoder: z from A mu_y")
+    tr.add_argument("--resume", action="store_true", help="continue from --out/checkpoint.pt")
+    tr.add_argument("--threads", type=int, default=0, help="torch threads (0: the CPUs, shared among ranks)")
+    tr.add_argument("--quiet", action="store_true")
+    tr.set_defaults(func=_train)
+
+    ev = sub.add_parser("eval", help="z of model packages against ground truth, through the C++ runtime")
+    ev.add_argument("--model", type=Path, action="append", required=True, help="model package (repeatable)")
+    ev.add_argument("--recording", type=Path, required=True, help="a recording with groundtruth/z.csv")
+    ev.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    ev.set_defaults(func=_eval)
 
     export = sub.add_parser("export", help="write a model package from an encoder (needs PyTorch)")
     export.add_argument("checkpoint", nargs="?", type=Path,

@@ -1,0 +1,38 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Evaluation of model packages on a recording with ground-truth z, through the C++ runtime path."""
+
+from __future__ import annotations
+
+import hmdtrack
+import numpy as np
+
+from .data import match_groundtruth
+
+
+def scores(z_true: np.ndarray, z_pred: np.ndarray) -> dict:
+    """NMSE = mean over dimensions of MSE_d / Var_d(z_true); r2 = 1 − NMSE; and the median per-dimension R²."""
+    var = z_true.var(axis=0)
+    keep = var > 0
+    nmse_d = ((z_pred - z_true) ** 2).mean(axis=0)[keep] / var[keep]
+    return {"nmse": float(nmse_d.mean()), "r2": float(1 - nmse_d.mean()),
+            "per_dim_r2_median": float(np.median(1 - nmse_d))}
+
+
+def evaluate(models: list[str], recording: str) -> dict:
+    reader = hmdtrack.RecordingReader(recording)
+    if not reader.has_groundtruth("z.csv"):
+        raise hmdtrack.Error(f"{recording}: no groundtruth/z.csv to evaluate against")
+    _, truth_t, truth = reader.read_groundtruth("z")
+    rate = max(c.rate_hz for c in reader.cameras if c.role in hmdtrack.ROLES)
+    out = {"recording": recording, "domain": reader.info.domain, "frames": 0, "models": []}
+    for path in models:
+        results = list(hmdtrack.Tracker(recording, path))  # the runtime: sync, preprocessing, ONNX Runtime, A
+        t = np.array([r.timestamp for r in results], np.int64)
+        idx = match_groundtruth(t, truth_t, hmdtrack.tolerance_for_rate(rate))
+        ok = idx >= 0
+        pred = np.stack([r.z for r in results])[ok].astype(np.float64)
+        out["frames"] = int(ok.sum())
+        package = hmdtrack.ModelPackage.load(path)
+        out["models"].append({"path": path, "name": package.name, "trained": package.trained,
+                              **scores(truth[idx[ok]], pred)})
+    return out

@@ -1,0 +1,180 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Training the tracking VAE (§5.1, eq. 9) and the synthetic-only baseline the paper argues against.
+
+Runs on one process, or under torchrun with DistributedDataParallel (gloo on CPU, NCCL on CUDA):
+every rank samples its own batches, rank 0 writes the metrics and checkpoints. With Debian 12's
+torch 1.13 on Python 3.11, torchrun's default --redirects/--tee value "0" does not parse (Python 3.11
+no longer lists the zero member of an IntFlag); pass `--redirects 1 --tee 1`.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .data import ROLES, FrameSet, load_recordings
+from .encoder import HeadsetEncoder
+from .vae import HeadsetDecoder, TrackingVAE, augment, loss_eq9
+
+CHECKPOINT = "checkpoint.pt"
+METRICS = "metrics.csv"
+NORMALIZATION = {"mean": 0.5, "std": 0.5}
+
+
+@dataclass
+class TrainConfig:
+    real: list[str] = field(default_factory=list)
+    synthetic: list[str] = field(default_factory=list)
+    out: str = "train"
+    steps: int = 1000
+    batch: int = 16
+    lr: float = 2e-4
+    seed: int = 0
+    input_size: int = 64
+    base_width: int = 16
+    kernel_size: int = 3
+    decoder_width: int = 64
+    z_dim: int = 256
+    device: str = "cpu"
+    checkpoint_every: int = 200
+    baseline: bool = False  # synthetic frames only, no decoder: z ≈ A mu_y (the paper's straw man)
+    augment: bool = True
+    threads: int = 0
+
+    def inputs(self) -> list[dict]:
+        return [{"role": r, "name": r, "width": self.input_size, "height": self.input_size, **NORMALIZATION}
+                for r in ROLES]
+
+
+def build_model(config: TrainConfig) -> TrackingVAE:
+    sizes = {r: (config.input_size, config.input_size) for r in ROLES}
+    encoder = HeadsetEncoder(sizes, base_width=config.base_width, kernel_size=config.kernel_size)
+    decoder = HeadsetDecoder(sizes, base_width=config.decoder_width, kernel_size=4)
+    return TrackingVAE(encoder, decoder, config.z_dim)
+
+
+def _distributed() -> tuple[int, int]:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not torch.distributed.is_initialized():
+        backend = "nccl" if torch.cuda.is_available() and os.environ.get("HMDTRACK_DEVICE") == "cuda" else "gloo"
+        torch.distributed.init_process_group(backend)
+    return (torch.distributed.get_rank(), world) if world > 1 else (0, 1)
+
+
+def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> Path:
+    """Trains and returns the path of the final checkpoint."""
+    rank, world = _distributed()
+    out = Path(config.out)
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+    if config.threads or torch.get_num_threads() < (os.cpu_count() or 1) // world:
+        # Debian's torch starts with one thread (docs/performance.md).
+        torch.set_num_threads(config.threads or max(1, (os.cpu_count() or 1) // world))
+    device = torch.device(config.device)
+    if not config.synthetic:
+        raise ValueError("train: give at least one --synthetic recording (z is learned from them)")
+    if not config.real and not config.baseline:
+        raise ValueError("train: the tracking VAE needs --real recordings too (or train the --baseline)")
+
+    data = load_recordings([*config.synthetic, *([] if config.baseline else config.real)], config.inputs(),
+                           config.z_dim)
+    syn_idx = np.nonzero(~data.real & np.isfinite(data.z).all(axis=1))[0]
+    real_idx = np.nonzero(data.real)[0]
+    if len(syn_idx) == 0:
+        raise ValueError("train: the synthetic recordings have no frames with ground-truth z (groundtruth/z.csv)")
+
+    torch.manual_seed(config.seed)
+    model = build_model(config).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    step = 0
+    ckpt_path = out / CHECKPOINT
+    if resume and ckpt_path.exists():
+        state = torch.load(ckpt_path, map_location=device)
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        step = state["step"]
+    trained = model
+    if world > 1:
+        trained = torch.nn.parallel.DistributedDataParallel(model)
+    # One generator per rank and step: a resumed run draws what the uninterrupted one would have.
+    metrics_file = None
+    if rank == 0:
+        new = not (out / METRICS).exists() or not resume
+        metrics_file = open(out / METRICS, "w" if new else "a", newline="")  # noqa: SIM115
+        writer = csv.writer(metrics_file)
+        if new:
+            writer.writerow(["step", "loss", "H", "A", "KL", "seconds"])
+        (out / "config.json").write_text(json.dumps(asdict(config), indent=2) + "\n")
+    bar = None
+    if rank == 0 and progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=config.steps, initial=step, desc="train", unit="step", file=sys.stderr)
+    started = time.perf_counter()
+    try:
+        while step < config.steps:
+            g = torch.Generator().manual_seed(config.seed * 1_000_003 + step * world + rank)
+            batch = _batch(data, syn_idx, real_idx, config, g)
+            H = {r: torch.from_numpy(batch["inputs"][r]).to(device) for r in ROLES}
+            if config.augment:
+                H = {r: augment(x, g) for r, x in H.items()}
+            z = torch.from_numpy(batch["z"]).to(device)
+            R = torch.from_numpy(batch["real"].astype(np.float32)).to(device)
+            optimizer.zero_grad()
+            if config.baseline:
+                mu, _ = (trained.module if world > 1 else trained).encoder(*(H[r] for r in ROLES))
+                loss = torch.mean((z - model.A(mu)) ** 2)
+                parts = {"H": torch.tensor(0.0), "A": loss.detach(), "KL": torch.tensor(0.0)}
+            else:
+                loss, parts = loss_eq9(H, trained(H, R, generator=g), z, synthetic=1 - R)
+            loss.backward()
+            optimizer.step()
+            step += 1
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{loss.item():.4f}")
+            if rank == 0:
+                writer.writerow([step, f"{loss.item():.6g}", *(f"{parts[k].item():.6g}" for k in ("H", "A", "KL")),
+                                 f"{time.perf_counter() - started:.3f}"])
+                if step % config.checkpoint_every == 0 or step == config.steps:
+                    _save(ckpt_path, model, optimizer, step, config)
+    finally:
+        if bar is not None:
+            bar.close()
+        if metrics_file is not None:
+            metrics_file.close()
+    if world > 1:
+        torch.distributed.barrier()
+    return ckpt_path
+
+
+def _batch(data: FrameSet, syn_idx, real_idx, config: TrainConfig, g: torch.Generator) -> dict:
+    """Half synthetic, half real frames (all synthetic for the baseline), drawn with replacement."""
+    n_real = 0 if config.baseline or len(real_idx) == 0 else config.batch // 2
+    pick_s = syn_idx[torch.randint(len(syn_idx), (config.batch - n_real,), generator=g).numpy()]
+    pick_r = real_idx[torch.randint(len(real_idx), (n_real,), generator=g).numpy()] if n_real else pick_s[:0]
+    idx = np.concatenate([pick_s, pick_r])
+    return {"inputs": {r: data.inputs[r][idx] for r in ROLES}, "z": data.z[idx], "real": data.real[idx]}
+
+
+def _save(path: Path, model, optimizer, step, config):
+    tmp = path.with_suffix(".tmp")
+    torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "step": step,
+                "config": asdict(config)}, tmp)
+    os.replace(tmp, path)  # a crash mid-write leaves the previous checkpoint
+
+
+def load_checkpoint(path: str | Path) -> tuple[TrackingVAE, TrainConfig, int]:
+    state = torch.load(path, map_location="cpu")
+    config = TrainConfig(**state["config"])
+    model = build_model(config)
+    model.load_state_dict(state["model"])
+    return model.eval(), config, state["step"]

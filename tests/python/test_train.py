@@ -1,0 +1,117 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Training, resume, export from a checkpoint, evaluation through the C++ runtime, DDP."""
+
+from __future__ import annotations
+
+import csv
+import json
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+import hmdtrack  # noqa: E402
+from hmdtrack_models.evaluate import scores  # noqa: E402
+from hmdtrack_models.export import export_checkpoint  # noqa: E402
+from hmdtrack_models.train import TrainConfig, load_checkpoint, train  # noqa: E402
+
+
+def config(tmp_path, real_recording, synthetic_recording, name="t", **kw):
+    args = {"real": [str(real_recording)], "synthetic": [str(synthetic_recording)], "out": str(tmp_path / name),
+            "steps": 4, "batch": 4, "input_size": 32, "base_width": 4, "decoder_width": 8, "checkpoint_every": 2,
+            "threads": 1}
+    args.update(kw)
+    return TrainConfig(**args)
+
+
+def losses(out):
+    with open(out / "metrics.csv") as f:
+        return [float(row["loss"]) for row in csv.DictReader(f)]
+
+
+def test_resume_continues_the_same_run(tmp_path, real_recording, synthetic_recording):
+    straight = config(tmp_path, real_recording, synthetic_recording, "straight", steps=6)
+    train(straight, progress=False)
+    first = config(tmp_path, real_recording, synthetic_recording, "resumed", steps=3)
+    train(first, progress=False)
+    second = config(tmp_path, real_recording, synthetic_recording, "resumed", steps=6)
+    train(second, resume=True, progress=False)
+    a, b = losses(tmp_path / "straight"), losses(tmp_path / "resumed")
+    assert len(a) == len(b) == 6
+    np.testing.assert_allclose(a, b, rtol=1e-5)  # same batches, same Adam state, same weights
+    _, cfg, step = load_checkpoint(tmp_path / "resumed" / "checkpoint.pt")
+    assert step == 6 and cfg.input_size == 32
+
+
+def test_export_from_a_checkpoint_matches_pytorch(tmp_path, real_recording, synthetic_recording):
+    cfg = config(tmp_path, real_recording, synthetic_recording, steps=2)
+    ckpt = train(cfg, progress=False)
+    package = export_checkpoint(ckpt, tmp_path / "pkg", "test")
+    p = hmdtrack.ModelPackage.load(str(package))
+    assert p.trained and "2 steps" in p.description
+    model, _, _ = load_checkpoint(ckpt)
+    encoder = hmdtrack.Encoder(p, intra_op_threads=1)
+    worst = 0.0
+    for frame in list(hmdtrack.HeadsetFrames(str(real_recording), p.inputs))[:8]:  # real fixture frames
+        x = frame["inputs"]
+        mu, _ = encoder.run(x["mouth"], x["eye_left"], x["eye_right"])
+        with torch.no_grad():
+            t_mu, _ = model.encoder(*(torch.from_numpy(x[r])[None, None] for r in hmdtrack.ROLES))
+        worst = max(worst, float(np.abs(mu - t_mu.numpy()[0]).max()))
+    assert worst <= 1e-4
+
+
+def test_baseline_trains_without_real_frames(tmp_path, real_recording, synthetic_recording):
+    cfg = config(tmp_path, real_recording, synthetic_recording, real=[], baseline=True, steps=2)
+    train(cfg, progress=False)
+    assert len(losses(tmp_path / "t")) == 2
+    with pytest.raises(ValueError, match="needs --real"):
+        train(config(tmp_path, real_recording, synthetic_recording, "x", real=[]), progress=False)
+
+
+def test_scores_against_hand_computed_values():
+    truth = np.array([[0.0, 1.0], [2.0, 3.0], [4.0, 5.0]])  # Var per dim: 8/3, 8/3
+    pred = truth + np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 2.0]])  # MSE: 2/3, 4/3
+    s = scores(truth, pred)
+    assert s["nmse"] == pytest.approx(((2 / 3) / (8 / 3) + (4 / 3) / (8 / 3)) / 2)
+    assert s["r2"] == pytest.approx(1 - s["nmse"])
+    assert s["per_dim_r2_median"] == pytest.approx(1 - (0.25 + 0.5) / 2)
+    assert scores(truth, truth)["r2"] == 1.0
+
+
+def test_eval_json_through_the_runtime(real_recording, default_model):
+    p = subprocess.run([sys.executable, "-m", "hmdtrack", "eval", "--model", str(default_model), "--recording",
+                        str(real_recording), "--json"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    report = json.loads(p.stdout)  # exactly one JSON object on stdout
+    assert set(report) >= {"recording", "frames", "models"}
+    assert report["frames"] == 52
+    (m,) = report["models"]
+    assert set(m) >= {"path", "nmse", "r2", "per_dim_r2_median"}
+    assert m["r2"] == pytest.approx(1 - m["nmse"])
+    assert m["r2"] < 0.5  # the untrained model knows nothing
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_ddp_with_two_cpu_processes(tmp_path, real_recording, synthetic_recording):
+    out = tmp_path / "ddp"
+    # --redirects/--tee 1: torch 1.13's torchrun cannot parse its own default "0" on Python 3.11 (train.py).
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--redirects", "1", "--tee", "1",
+           "--master_addr", "127.0.0.1",
+           "--master_port", str(free_port()), "-m", "hmdtrack", "train", "--real", str(real_recording),
+           "--synthetic", str(synthetic_recording), "--out", str(out), "--steps", "3", "--batch", "4",
+           "--input-size", "32", "--base-width", "4", "--decoder-width", "8", "--threads", "1", "--quiet"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert len(losses(out)) == 3
+    _, _, step = load_checkpoint(out / "checkpoint.pt")
+    assert step == 3
