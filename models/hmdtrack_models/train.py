@@ -144,6 +144,7 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
             if rank == 0:
                 writer.writerow([step, f"{loss.item():.6g}", *(f"{parts[k].item():.6g}" for k in ("H", "A", "KL")),
                                  f"{time.perf_counter() - started:.3f}"])
+                metrics_file.flush()  # so that a running training can be watched
                 if step % config.checkpoint_every == 0 or step == config.steps:
                     _save(ckpt_path, model, optimizer, step, config)
     finally:

@@ -31,7 +31,7 @@ NAMES = tuple(PARAMETERS)
 INDEX = {name: i for i, name in enumerate(NAMES)}
 
 
-def _smooth_noise(rng: np.random.Generator, frames: int, fps: float, timescale_s: float) -> np.ndarray:
+def smooth_noise(rng: np.random.Generator, frames: int, fps: float, timescale_s: float) -> np.ndarray:
     """Zero-mean, unit-variance noise low-passed by a Gaussian of `timescale_s`. Scaled by the filter's
     own gain, not by the sample's spread, so a short sequence is a piece of the same process."""
     sigma = max(timescale_s * fps, 0.5)
@@ -44,7 +44,7 @@ def _smooth_noise(rng: np.random.Generator, frames: int, fps: float, timescale_s
 
 def _sparse_activation(rng, frames, fps, timescale_s, threshold):
     """Mostly 0, now and then a smooth excursion towards 1 (an expression coming and going)."""
-    x = _smooth_noise(rng, frames, fps, timescale_s)
+    x = smooth_noise(rng, frames, fps, timescale_s)
     return np.clip((x - threshold) / 1.2, 0.0, 1.0)
 
 
@@ -126,8 +126,8 @@ def _saccades(rng, frames, fps):
         cur = nxt
         t += move + fix
     drift = 0.02
-    return (np.clip(yaw + drift * _smooth_noise(rng, frames, fps, 0.5), -1, 1),
-            np.clip(pitch + drift * _smooth_noise(rng, frames, fps, 0.5), -1, 1))
+    return (np.clip(yaw + drift * smooth_noise(rng, frames, fps, 0.5), -1, 1),
+            np.clip(pitch + drift * smooth_noise(rng, frames, fps, 0.5), -1, 1))
 
 
 def sample_trajectory(frames: int, fps: float, rng: np.random.Generator) -> np.ndarray:
@@ -135,20 +135,20 @@ def sample_trajectory(frames: int, fps: float, rng: np.random.Generator) -> np.n
     s = np.zeros((frames, len(NAMES)))
     talking, jaw = _speech(rng, frames, fps)
     s[:, INDEX["jaw_open"]] = jaw
-    vowel = _smooth_noise(rng, frames, fps, 0.15)
+    vowel = smooth_noise(rng, frames, fps, 0.15)
     s[:, INDEX["lip_stretch"]] = np.clip(0.3 + 0.3 * talking * vowel, 0, 1)
     pucker = 0.5 * talking * np.maximum(0, -vowel) + _sparse_activation(rng, frames, fps, 1.0, 1.5)
     s[:, INDEX["pucker"]] = np.clip(pucker, 0, 1)
-    s[:, INDEX["funnel"]] = np.clip(0.4 * talking * np.maximum(0, _smooth_noise(rng, frames, fps, 0.12)), 0, 1)
+    s[:, INDEX["funnel"]] = np.clip(0.4 * talking * np.maximum(0, smooth_noise(rng, frames, fps, 0.12)), 0, 1)
     smile = _sparse_activation(rng, frames, fps, 1.5, 0.4)
-    asym = 0.2 * _smooth_noise(rng, frames, fps, 2.0)
+    asym = 0.2 * smooth_noise(rng, frames, fps, 2.0)
     s[:, INDEX["smile_left"]] = np.clip(smile * (1 + asym), 0, 1)
     s[:, INDEX["smile_right"]] = np.clip(smile * (1 - asym), 0, 1)
     s[:, INDEX["cheek_puff"]] = _sparse_activation(rng, frames, fps, 1.0, 1.6) * (1 - talking)
     s[:, INDEX["tongue_out"]] = _sparse_activation(rng, frames, fps, 0.6, 1.9) * (1 - talking)
     yaw, pitch = _saccades(rng, frames, fps)
     s[:, INDEX["gaze_yaw"]], s[:, INDEX["gaze_pitch"]] = yaw, pitch
-    s[:, INDEX["vergence"]] = np.clip(0.3 + 0.2 * _smooth_noise(rng, frames, fps, 2.0), 0, 1)
+    s[:, INDEX["vergence"]] = np.clip(0.3 + 0.2 * smooth_noise(rng, frames, fps, 2.0), 0, 1)
     s[:, INDEX["blink_left"]], s[:, INDEX["blink_right"]] = _blinks(rng, frames, fps)
     s[:, INDEX["squint"]] = np.clip(0.5 * smile + _sparse_activation(rng, frames, fps, 1.2, 1.4), 0, 1)
     s[:, INDEX["brow_raise"]] = _sparse_activation(rng, frames, fps, 1.0, 1.0)

@@ -157,22 +157,6 @@ class Eye:
     def pupil_centre(self) -> np.ndarray:
         return self.centre + IRIS_DEPTH * self.gaze
 
-    def aperture(self, p: np.ndarray) -> np.ndarray:
-        """Whether points on the lid shell lie in the eye opening."""
-        q = p - self.centre
-        theta = np.arctan2(q[..., 0], q[..., 2])
-        phi = np.arcsin(np.clip(q[..., 1] / self.R_lid, -1, 1))
-        shape = np.clip(1 - (theta / FISSURE_HALF_WIDTH) ** 2, 0, 1)
-        return (np.abs(theta) < FISSURE_HALF_WIDTH) & (phi < self.upper * shape) & (phi > self.lower * shape)
-
-    def lash(self, p: np.ndarray) -> np.ndarray:
-        """The dark band of lashes along the upper lid margin."""
-        q = p - self.centre
-        theta = np.arctan2(q[..., 0], q[..., 2])
-        phi = np.arcsin(np.clip(q[..., 1] / self.R_lid, -1, 1))
-        shape = np.clip(1 - (theta / FISSURE_HALF_WIDTH) ** 2, 0, 1)
-        return (np.abs(theta) < FISSURE_HALF_WIDTH) & (phi >= self.upper * shape) & (phi < self.upper * shape + 0.06)
-
 
 def _sphere(o, dx, dy, dz, c, R):
     """Nearest positive ray parameter of a sphere hit (rays o + t d, d as three arrays), +inf on a miss."""

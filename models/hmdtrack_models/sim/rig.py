@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from .cameras import Camera, look_at, rotation
-from .expression import _smooth_noise
+from .expression import smooth_noise
 
 RIG_DISTANCE = 1.0          # m from the head
 RIG_FOCAL = 5.5             # focal length in units of the image width (a ~10° lens: the face fills it)
@@ -69,8 +69,8 @@ def rig_cameras(n: int, width: int, height: int) -> dict[str, Camera]:
 
 def _smooth_pose(rng, frames, fps, rot_deg, trans_m, timescale_s) -> np.ndarray:
     """Smooth random rigid motions around identity: [frames, 4, 4]."""
-    r = np.stack([_smooth_noise(rng, frames, fps, timescale_s) for _ in range(3)], axis=1)
-    t = np.stack([_smooth_noise(rng, frames, fps, timescale_s) for _ in range(3)], axis=1)
+    r = np.stack([smooth_noise(rng, frames, fps, timescale_s) for _ in range(3)], axis=1)
+    t = np.stack([smooth_noise(rng, frames, fps, timescale_s) for _ in range(3)], axis=1)
     T = np.tile(np.eye(4), (frames, 1, 1))
     for i in range(frames):
         T[i, :3, :3] = rotation(np.deg2rad(rot_deg) * np.clip(r[i], -2, 2) / 2)
@@ -95,9 +95,9 @@ def board_poses(rng, frames, fps, spec: BoardSpec) -> np.ndarray:
     flip = np.diag([1.0, -1.0, -1.0])  # board x to the subject's left, y down, z into the face
     t = np.arange(frames) / fps
     phase = rng.uniform(0, 2 * np.pi)
-    centre = np.stack([0.015 * np.clip(_smooth_noise(rng, frames, fps, 0.6), -2, 2) / 2,
+    centre = np.stack([0.015 * np.clip(smooth_noise(rng, frames, fps, 0.6), -2, 2) / 2,
                        -0.035 + 0.035 * np.sin(2 * np.pi * 0.4 * t + phase),
-                       0.006 + 0.004 * np.clip(_smooth_noise(rng, frames, fps, 0.6), -2, 2) / 2], axis=1)
+                       0.006 + 0.004 * np.clip(smooth_noise(rng, frames, fps, 0.6), -2, 2) / 2], axis=1)
     tilt = _smooth_pose(rng, frames, fps, 25.0, 0.0, 0.4)
     out = np.tile(np.eye(4), (frames, 1, 1))
     for i in range(frames):
