@@ -96,6 +96,10 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     step = 0
     ckpt_path = out / CHECKPOINT
+    # z's per-dimension means spread far more than z varies within a dimension: starting b at the
+    # synthetic frames' mean z spares A thousands of Adam steps of only learning its bias.
+    with torch.no_grad():
+        model.A.bias.copy_(torch.from_numpy(np.nanmean(data.z[syn_idx], axis=0)))
     if resume and ckpt_path.exists():
         state = torch.load(ckpt_path, map_location=device)
         model.load_state_dict(state["model"])

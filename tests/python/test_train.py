@@ -65,6 +65,13 @@ def test_export_from_a_checkpoint_matches_pytorch(tmp_path, real_recording, synt
     assert worst <= 1e-4
 
 
+def test_regressor_bias_starts_at_the_mean_z(tmp_path, real_recording, synthetic_recording):
+    ckpt = train(config(tmp_path, real_recording, synthetic_recording, steps=1, lr=1e-12), progress=False)
+    model, _, _ = load_checkpoint(ckpt)
+    _, _, z = hmdtrack.RecordingReader(str(synthetic_recording)).read_groundtruth("z")
+    np.testing.assert_allclose(model.A.bias.detach().numpy(), z.mean(axis=0), atol=1e-4)
+
+
 def test_baseline_trains_without_real_frames(tmp_path, real_recording, synthetic_recording):
     cfg = config(tmp_path, real_recording, synthetic_recording, real=[], baseline=True, steps=2)
     train(cfg, progress=False)
