@@ -56,9 +56,10 @@ def load_recordings(paths: list[str | Path], inputs: list[dict], z_dim: int = 25
             rate = max(c.rate_hz for c in reader.cameras if c.role in ROLES)
             idx = match_groundtruth(t, truth_t, hmdtrack.tolerance_for_rate(rate))
             z[idx >= 0] = truth[idx[idx >= 0]]
+        sizes = {i["role"]: (i["height"], i["width"]) for i in inputs}
         for r in ROLES:
             tensors[r].append(np.stack([f["inputs"][r] for f in frames])[:, None] if frames else
-                              np.zeros((0, 1, 1, 1), np.float32))
+                              np.zeros((0, 1, *sizes[r]), np.float32))
         zs.append(z)
         real.append(np.full(len(frames), domain == "real"))
         times.append(t)

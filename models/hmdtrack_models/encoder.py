@@ -12,9 +12,9 @@ layers.
 from __future__ import annotations
 
 import torch
+from hmdtrack import ROLES
 from torch import nn
 
-ROLES = ("mouth", "eye_left", "eye_right")
 CONV_LAYERS = 8
 LEAKINESS = 0.2
 

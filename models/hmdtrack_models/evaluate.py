@@ -26,13 +26,13 @@ def evaluate(models: list[str], recording: str) -> dict:
     rate = max(c.rate_hz for c in reader.cameras if c.role in hmdtrack.ROLES)
     out = {"recording": recording, "domain": reader.info.domain, "frames": 0, "models": []}
     for path in models:
-        results = list(hmdtrack.Tracker(recording, path))  # the runtime: sync, preprocessing, ONNX Runtime, A
+        tracker = hmdtrack.Tracker(recording, path)  # the runtime: sync, preprocessing, ONNX Runtime, A
+        results = list(tracker)
         t = np.array([r.timestamp for r in results], np.int64)
         idx = match_groundtruth(t, truth_t, hmdtrack.tolerance_for_rate(rate))
         ok = idx >= 0
         pred = np.stack([r.z for r in results])[ok].astype(np.float64)
         out["frames"] = int(ok.sum())
-        package = hmdtrack.ModelPackage.load(path)
-        out["models"].append({"path": path, "name": package.name, "trained": package.trained,
+        out["models"].append({"path": path, "name": tracker.model_name, "trained": tracker.model_trained,
                               **scores(truth[idx[ok]], pred)})
     return out

@@ -61,17 +61,16 @@ def build_model(config: TrainConfig) -> TrackingVAE:
     return TrackingVAE(encoder, decoder, config.z_dim)
 
 
-def _distributed() -> tuple[int, int]:
+def _distributed(device: str) -> tuple[int, int]:
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world > 1 and not torch.distributed.is_initialized():
-        backend = "nccl" if torch.cuda.is_available() and os.environ.get("HMDTRACK_DEVICE") == "cuda" else "gloo"
-        torch.distributed.init_process_group(backend)
+        torch.distributed.init_process_group("nccl" if device == "cuda" else "gloo")
     return (torch.distributed.get_rank(), world) if world > 1 else (0, 1)
 
 
 def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> Path:
     """Trains and returns the path of the final checkpoint."""
-    rank, world = _distributed()
+    rank, world = _distributed(config.device)
     out = Path(config.out)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
@@ -107,7 +106,8 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
         step = state["step"]
     trained = model
     if world > 1:
-        trained = torch.nn.parallel.DistributedDataParallel(model)
+        # The baseline leaves the decoder out of its loss: DDP must not wait for its gradients.
+        trained = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=config.baseline)
     # One generator per rank and step: a resumed run draws what the uninterrupted one would have.
     metrics_file = None
     if rank == 0:
@@ -134,8 +134,9 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
             R = torch.from_numpy(batch["real"].astype(np.float32)).to(device)
             optimizer.zero_grad()
             if config.baseline:
-                mu, _ = (trained.module if world > 1 else trained).encoder(*(H[r] for r in ROLES))
-                loss = torch.mean((z - model.A(mu)) ** 2)
+                # Through the (DDP-wrapped) model, so that gradients are averaged across ranks too.
+                z_hat = trained(H, R, sample=False, decode=False)["z_hat"]
+                loss = torch.mean((z - z_hat) ** 2)
                 parts = {"H": torch.tensor(0.0), "A": loss.detach(), "KL": torch.tensor(0.0)}
             else:
                 loss, parts = loss_eq9(H, trained(H, R, generator=g), z, synthetic=1 - R)

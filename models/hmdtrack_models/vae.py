@@ -89,16 +89,18 @@ class TrackingVAE(nn.Module):
         self.A = nn.Linear(encoder.latent_dim, z_dim)  # z = A y + b
 
     def forward(self, H: dict[str, torch.Tensor], R: torch.Tensor, sample: bool = True,
-                generator: torch.Generator | None = None):
+                generator: torch.Generator | None = None, decode: bool = True):
         """`generator` draws the reparameterization noise (training passes its per-step generator, so a
-        resumed run draws what the uninterrupted one would have)."""
+        resumed run draws what the uninterrupted one would have); `decode=False` skips D (the
+        synthetic-only baseline has no decoder term)."""
         mu, log_sigma = self.encoder(*(H[r] for r in ROLES))
         if sample:  # reparameterization: y = mu + sigma * eps
             eps = torch.randn(mu.shape, generator=generator, dtype=mu.dtype).to(mu.device)
             y = mu + torch.exp(log_sigma) * eps
         else:
             y = mu
-        return {"H_hat": self.decoder(y, R), "mu": mu, "log_sigma": log_sigma, "y": y, "z_hat": self.A(y)}
+        H_hat = self.decoder(y, R) if decode else None
+        return {"H_hat": H_hat, "mu": mu, "log_sigma": log_sigma, "y": y, "z_hat": self.A(y)}
 
 
 def loss_eq9(H: dict[str, torch.Tensor], out: dict, z: torch.Tensor, synthetic: torch.Tensor,

@@ -109,14 +109,15 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_ddp_with_two_cpu_processes(tmp_path, real_recording, synthetic_recording):
+@pytest.mark.parametrize("mode", [[], ["--baseline"]], ids=["vae", "baseline"])
+def test_ddp_with_two_cpu_processes(tmp_path, real_recording, synthetic_recording, mode):
     out = tmp_path / "ddp"
     # --redirects/--tee 1: torch 1.13's torchrun cannot parse its own default "0" on Python 3.11 (train.py).
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--redirects", "1", "--tee", "1",
            "--master_addr", "127.0.0.1",
            "--master_port", str(free_port()), "-m", "hmdtrack", "train", "--real", str(real_recording),
            "--synthetic", str(synthetic_recording), "--out", str(out), "--steps", "3", "--batch", "4",
-           "--input-size", "32", "--base-width", "4", "--decoder-width", "8", "--threads", "1", "--quiet"]
+           "--input-size", "32", "--base-width", "4", "--decoder-width", "8", "--threads", "1", "--quiet", *mode]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]
     assert len(losses(out)) == 3

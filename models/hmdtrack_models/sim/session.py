@@ -9,7 +9,9 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import hmdtrack
 import numpy as np
+from hmdtrack import ROLES
 
 from . import SIMULATOR_VERSION
 from .avatar import Z_DIM, AvatarCode
@@ -19,7 +21,6 @@ from .identity import draw_identity
 from .render import CameraRenderer
 from .rig import BoardRenderer, BoardSpec, board_poses, head_poses, rig_cameras
 
-ROLES = ("mouth", "eye_left", "eye_right")
 EYE_SIDE = {"mouth": None, "eye_left": 1.0, "eye_right": -1.0}
 T0_NS = 1_000_000_000_000  # first frame's time: 1000 s on the session's monotonic clock
 
@@ -141,8 +142,6 @@ def _render_frame(job):
 
 def simulate(config: SessionConfig) -> Path:
     """Writes one session; returns its folder. The same config gives bit-identical files."""
-    import hmdtrack  # the recording writer is the C++ core's
-
     config.validate()
     _keep_large_allocations()
     idt = draw_identity(config.identity)
@@ -256,16 +255,7 @@ def _write(writer, i, images, stamps, keep, instants):
 
 
 def _progress(total, config):
-    try:
-        from tqdm import tqdm
-    except ImportError:  # tqdm is a dependency; without it, no bar
-        class _Silent:
-            def update(self, _):
-                pass
+    from tqdm import tqdm
 
-            def close(self):
-                pass
-
-        return _Silent()
     return tqdm(total=total, desc=f"simulate {config.domain}", unit="frame", file=sys.stderr,
                 disable=not config.progress)
