@@ -417,7 +417,9 @@ class CameraRenderer:
         return tf.reshape(t.shape), n_out, lab.reshape(t.shape).astype(np.uint8), cornea_n
 
     # ---- one frame ------------------------------------------------------------------------------
-    def _render_linear(self, s):
+    def _hits(self, s):
+        """Per pixel: ray parameter of the first surface (inf: none), normal, material, skin texture and
+        the cornea's normal (eyes composited over the face)."""
         t, n, labels, tex = self._geometry(s)
         cornea_n = None
         if self.eye_sides:
@@ -425,6 +427,18 @@ class CameraRenderer:
             for side in self.eye_sides:
                 eye = Eye(self.idt, side, s)
                 t, n, labels, cornea_n = self._eye(eye, self.eye_static[side], t, n, labels, cornea_n)
+        return t, n, labels, tex, cornea_n
+
+    def surface(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """What this camera sees of the face for expression s, as geometry: the first surface point of
+        every pixel's ray (head frame, [H, W, 3]) and whether the ray hits the face at all."""
+        t = self._hits(s)[0]
+        hit = np.isfinite(t)
+        t0 = np.where(hit, t, 0)
+        return np.stack([self.o[k] + t0 * d for k, d in enumerate((self.dx, self.dy, self.dz))], axis=-1), hit
+
+    def _render_linear(self, s):
+        t, n, labels, tex, cornea_n = self._hits(s)
         t0 = np.where(np.isfinite(t), t, 0)
         p = [self.o[k] + t0 * d for k, d in enumerate((self.dx, self.dy, self.dz))]
         return self.gain * self._shade(p, n, labels, tex, cornea_n), labels

@@ -87,23 +87,41 @@ def head_poses(rng, frames, fps, moving: bool) -> np.ndarray:
     return np.tile(still, (frames, 1, 1))
 
 
-def board_poses(rng, frames, fps, spec: BoardSpec) -> np.ndarray:
-    """T_head_board per frame: the board sweeps the face region (where the face would be) up and down
-    between the eyes and the mouth every 2.5 s, drifting sideways and tilting up to ±25°, so that the
-    rig and, in turn, each headset camera see it at once from many directions."""
+# Where the board is held in front of each headset camera (distance along its optical axis, m): at the
+# eye cameras' short working distance a few squares fill the view, at the mouth camera's the whole board.
+BOARD_DISTANCE = {"mouth": (0.030, 0.004), "eye_left": (0.024, 0.003), "eye_right": (0.024, 0.003)}
+BOARD_DWELL_S = 1.0  # time in front of one camera before moving on to the next
+
+
+def board_poses(rng, frames, fps, spec: BoardSpec, cameras: dict[str, Camera]) -> np.ndarray:
+    """T_head_board per frame: the board is held in front of each headset camera in turn (mouth,
+    eye_left, eye_right, BOARD_DWELL_S each, or a third of a shorter session), facing it from its
+    working distance, drifting sideways and in depth and tilting up to ±30°, while the rig sees its
+    printed side from the front. Each headset camera thus sees it from many directions, and at every
+    instant the rig sees it too."""
     w, h = spec.size_m
-    flip = np.diag([1.0, -1.0, -1.0])  # board x to the subject's left, y down, z into the face
+    roles = list(cameras)
     t = np.arange(frames) / fps
-    phase = rng.uniform(0, 2 * np.pi)
-    centre = np.stack([0.015 * np.clip(smooth_noise(rng, frames, fps, 0.6), -2, 2) / 2,
-                       -0.035 + 0.035 * np.sin(2 * np.pi * 0.4 * t + phase),
-                       0.006 + 0.004 * np.clip(smooth_noise(rng, frames, fps, 0.6), -2, 2) / 2], axis=1)
-    tilt = _smooth_pose(rng, frames, fps, 25.0, 0.0, 0.4)
+    # A short session still visits every camera: it dwells a third of its length at each.
+    dwell = min(BOARD_DWELL_S, frames / fps / len(roles))
+    which = (np.floor(t / dwell + rng.uniform(0, len(roles))).astype(int)) % len(roles)
+    drift = np.stack([np.clip(smooth_noise(rng, frames, fps, 0.5), -2, 2) / 2 for _ in range(3)], axis=1)
+    tilt = _smooth_pose(rng, frames, fps, 30.0, 0.0, 0.4)
+    spin = np.deg2rad(20) * np.clip(smooth_noise(rng, frames, fps, 0.8), -2, 2) / 2
     out = np.tile(np.eye(4), (frames, 1, 1))
     for i in range(frames):
-        R = tilt[i, :3, :3] @ flip
+        role = roles[which[i]]
+        cam = cameras[role]
+        mean, spread = BOARD_DISTANCE.get(role, (0.04, 0.006))
+        d = mean + spread * drift[i, 2]
+        R_cam, p_cam = cam.T_head_cam[:3, :3], cam.T_head_cam[:3, 3]
+        # Sideways within a quarter of the view's width at that distance.
+        lateral = 0.25 * d * cam.width / (2 * cam.K[0, 0]) * drift[i, :2]
+        centre = p_cam + R_cam @ np.array([lateral[0], lateral[1], d])
+        # Board axes ≈ the camera's (z into the board = away from the camera), tilted and spun.
+        R = R_cam @ tilt[i, :3, :3] @ rotation([0.0, 0.0, spin[i]])
         out[i, :3, :3] = R
-        out[i, :3, 3] = centre[i] - R @ np.array([w / 2, h / 2, 0.0])  # origin at the top-left corner
+        out[i, :3, 3] = centre - R @ np.array([w / 2, h / 2, 0.0])  # origin at the top-left corner
     return out
 
 

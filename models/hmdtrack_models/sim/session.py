@@ -154,7 +154,7 @@ def simulate(config: SessionConfig) -> Path:
     rig = rig_cameras(config.rig, config.rig_width, config.rig_height) if config.rig else {}
     T_rig_head = head_poses(np.random.default_rng([config.seed, 4]), n, fps, moving=config.calibration_board)
     if config.calibration_board:
-        T_head_board = board_poses(np.random.default_rng([config.seed, 5]), n, fps, config.board)
+        T_head_board = board_poses(np.random.default_rng([config.seed, 5]), n, fps, config.board, cameras)
         T_rig_board = T_rig_head @ T_head_board
 
     rng = np.random.default_rng([config.seed, 3])
@@ -236,9 +236,51 @@ def simulate(config: SessionConfig) -> Path:
             T_rig_cam = {nm: [float(v) for v in c.T_head_cam.ravel()] for nm, c in zip(names, rig.values())}
             writer.write_transforms("rig", T_rig_cam)
             writer.write_groundtruth("head_pose", _matrix_columns("T_rig_head"), instants, T_rig_head.reshape(n, 16))
+            if not config.calibration_board:
+                _write_meshes(Path(config.out) / "groundtruth" / "mesh", idt, states, instants, T_rig_head)
         if config.calibration_board:
             writer.write_groundtruth("board_pose", _matrix_columns("T_rig_board"), instants, T_rig_board.reshape(n, 16))
     return config.out
+
+
+# The tracked mesh of a face session: what a multi-view stereo reconstruction from the rig gives,
+# here the face as seen by a virtual frontal scanner (1 mm grid over 9 × 15 cm), triangulated.
+SCANNER_DISTANCE = 0.6
+SCANNER_ELEVATION_DEG = 30.0
+SCANNER_PX_PER_M = 1000.0
+SCANNER_SIZE = (90, 150)
+MESH_MAX_STEP = 0.003  # m: no triangle across a depth step larger than this (an occluding edge)
+
+
+def _write_meshes(folder: Path, idt, states: np.ndarray, instants: np.ndarray, T_rig_head: np.ndarray) -> None:
+    """groundtruth/mesh/<timestamp>.ply: the face surface at each instant, in the rig frame (metres)."""
+    from hmdtrack.mesh import Mesh, write_ply
+
+    from .cameras import Camera, look_at
+
+    w, h = SCANNER_SIZE
+    f = SCANNER_PX_PER_M * SCANNER_DISTANCE
+    K = np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1]])
+    target = np.array([0.0, -0.035, 0.0])
+    # From below the face's front (the rig's lower cameras), where the headset cameras look from too.
+    direction = np.array([0.0, -np.sin(np.radians(SCANNER_ELEVATION_DEG)), np.cos(np.radians(SCANNER_ELEVATION_DEG))])
+    scanner = Camera("scanner", w, h, K, np.zeros(4), look_at(target + SCANNER_DISTANCE * direction, target))
+    renderer = CameraRenderer(scanner, idt, "synthetic", (1.0, -1.0))
+    index = np.arange(w * h).reshape(h, w)
+    quads = np.stack([index[:-1, :-1], index[:-1, 1:], index[1:, 1:], index[1:, :-1]], -1).reshape(-1, 4)
+    folder.mkdir(parents=True, exist_ok=True)
+    for i, s in enumerate(states):
+        points, hit = renderer.surface(s)
+        p, ok = points.reshape(-1, 3), hit.ravel()
+        depth = p[:, 2]
+        good = ok[quads].all(1) & (np.ptp(depth[quads], axis=1) < MESH_MAX_STEP)
+        q = quads[good]
+        faces = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
+        used = np.unique(faces)
+        remap = np.full(len(p), -1)
+        remap[used] = np.arange(len(used))
+        p_rig = p[used] @ T_rig_head[i][:3, :3].T + T_rig_head[i][:3, 3]
+        write_ply(folder / f"{instants[i]}.ply", Mesh(p_rig, remap[faces]))
 
 
 def _matrix_columns(name: str) -> list[str]:
