@@ -21,9 +21,9 @@ APT_RUNTIME := cmake ninja-build g++ make pkg-config libssl-dev libyaml-cpp-dev 
 APT_MODELS  := python3-torch libopenblas0
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-SOURCES := $(shell find sdk bindings models/hmdtrack_models cmake -type f \( -name '*.cpp' -o -name '*.hpp' -o -name '*.py' -o -name 'CMakeLists.txt' -o -name '*.cmake' \) 2>/dev/null) CMakeLists.txt pyproject.toml
+SOURCES := $(shell find sdk bindings models/hmdtrack_models calibration/hmdtrack_calibration cmake -type f \( -name '*.cpp' -o -name '*.hpp' -o -name '*.py' -o -name 'CMakeLists.txt' -o -name '*.cmake' \) 2>/dev/null) CMakeLists.txt pyproject.toml
 
-.PHONY: help setup setup-runtime demo test test-cpp test-python test-asan lint clean
+.PHONY: help setup setup-runtime demo demo-calibration test test-cpp test-python test-asan lint clean
 
 help:
 	@echo "make demo       track the bundled recording with the bundled model (does all set-up)"
@@ -74,6 +74,27 @@ demo: setup-runtime
 	$(VENV)/bin/hmdtrack run --recording tests/fixtures/sim-real --model models/default
 
 test: setup lint test-cpp test-python
+
+# The headset calibration tool end to end (docs/calibration.md): intrinsics from a longer simulated
+# board session, extrinsics and the report on the bundled one, synthetic headset views rendered from
+# a simulated rig through the calibration just made.
+DEMO_CAL := $(BUILD)/demo-calibration
+demo-calibration: setup-runtime
+	rm -rf $(DEMO_CAL) && mkdir -p $(DEMO_CAL)
+	$(VENV)/bin/hmdtrack simulate --out $(DEMO_CAL)/board-session --calibration-board --rig 2 --rig-size 640x480 \
+		--size 200x200 --frames 90 --fps 6 --seed 102 --quiet
+	for cam in mouth eye_left eye_right; do \
+		$(VENV)/bin/hmdtrack calibrate intrinsics --recording $(DEMO_CAL)/board-session --camera $$cam \
+			--out $(DEMO_CAL)/intrinsics-$$cam.json || exit 1; done
+	$(VENV)/bin/hmdtrack calibrate extrinsics --recording tests/fixtures/sim-calibration \
+		--intrinsics mouth=$(DEMO_CAL)/intrinsics-mouth.json --intrinsics eye_left=$(DEMO_CAL)/intrinsics-eye_left.json \
+		--intrinsics eye_right=$(DEMO_CAL)/intrinsics-eye_right.json \
+		--out $(DEMO_CAL)/headset.yaml --report $(DEMO_CAL)/report --poses-out $(DEMO_CAL)/poses
+	$(VENV)/bin/hmdtrack simulate --out $(DEMO_CAL)/face-session --rig 6 --rig-size 640x480 --size 200x200 \
+		--frames 3 --seed 102 --quiet
+	$(VENV)/bin/hmdtrack calibrate render-synthetic --recording $(DEMO_CAL)/face-session \
+		--calibration $(DEMO_CAL)/headset.yaml --out $(DEMO_CAL)/synthetic --overlay $(DEMO_CAL)/overlay
+	@echo "report: $(DEMO_CAL)/report/index.html  overlays: $(DEMO_CAL)/overlay/"
 
 # --- parts ----------------------------------------------------------------------------------------
 $(BUILD)/cpp/build.ninja: CMakeLists.txt $(ORT_ROOT)/include/onnxruntime_c_api.h

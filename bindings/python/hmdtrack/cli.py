@@ -195,7 +195,20 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--kernel-size", type=int, default=3, help="conv kernel size (untrained)")
     export.add_argument("--name", default="default")
     export.set_defaults(func=_export)
+
+    try:
+        from hmdtrack_calibration.cli import add_parser as add_calibrate
+    except ImportError as e:  # scipy, PyYAML: the calibration tool's own dependencies
+        cal = sub.add_parser("calibrate", help=f"headset camera calibration (unavailable: {e})")
+        cal.set_defaults(func=lambda _args, e=e: _unavailable("calibrate", e))
+    else:
+        add_calibrate(sub)
     return parser
+
+
+def _unavailable(command: str, e: Exception) -> int:
+    print(f"hmdtrack {command} needs {e.name}: pip install 'hmdtrack[calibration]'", file=sys.stderr)
+    return 2
 
 
 def main(argv: list[str] | None = None) -> int:
