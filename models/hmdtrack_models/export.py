@@ -61,8 +61,8 @@ def export_checkpoint(checkpoint: Path, out: Path, name: str) -> Path:
     from .train import load_checkpoint
 
     model, config, step = load_checkpoint(checkpoint)
-    A = model.A.weight.detach().numpy()
-    b = model.A.bias.detach().numpy()
+    with torch.no_grad():
+        A, b = (t.double().numpy() for t in model.regressor())
     kind = "synthetic-only baseline (no real frames, no decoder)" if config.baseline else "tracking VAE (eq. 9)"
     desc = (f"{kind}, {step} steps, {config.input_size}x{config.input_size} inputs, encoder base width "
             f"{config.base_width}, kernel {config.kernel_size}; trained on {len(config.synthetic)} synthetic and "

@@ -95,10 +95,12 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     step = 0
     ckpt_path = out / CHECKPOINT
-    # z's per-dimension means spread far more than z varies within a dimension: starting b at the
-    # synthetic frames' mean z spares A thousands of Adam steps of only learning its bias.
+    # A regresses standardized z (TrackingVAE): z's per-dimension means spread far more than z varies
+    # within a dimension, and its spread differs by dimension.
     with torch.no_grad():
-        model.A.bias.copy_(torch.from_numpy(np.nanmean(data.z[syn_idx], axis=0)))
+        z_syn = data.z[syn_idx].astype(np.float64)
+        model.z_mean.copy_(torch.from_numpy(z_syn.mean(axis=0)))
+        model.z_scale.copy_(torch.from_numpy(np.maximum(z_syn.std(axis=0), 1e-6)))
     if resume and ckpt_path.exists():
         state = torch.load(ckpt_path, map_location=device)
         model.load_state_dict(state["model"])
@@ -135,8 +137,8 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
             optimizer.zero_grad()
             if config.baseline:
                 # Through the (DDP-wrapped) model, so that gradients are averaged across ranks too.
-                z_hat = trained(H, R, sample=False, decode=False)["z_hat"]
-                loss = torch.mean((z - z_hat) ** 2)
+                out = trained(H, R, sample=False, decode=False)
+                loss = (((z - out["z_hat"]) / out["z_scale"]) ** 2).sum() / z.shape[0]
                 parts = {"H": torch.tensor(0.0), "A": loss.detach(), "KL": torch.tensor(0.0)}
             else:
                 loss, parts = loss_eq9(H, trained(H, R, generator=g), z, synthetic=1 - R)

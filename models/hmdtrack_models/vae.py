@@ -30,26 +30,33 @@ def decoder_channels(base_width: int, layers: int = CONV_LAYERS) -> list[int]:
 
 
 class DecoderBranch(nn.Module):
-    """FC(y ⊕ R) then eight stride-2 transposed convolutions, R appended to every layer's input.
+    """FC(y ⊕ R) then eight transposed convolutions, R appended to every layer's input.
 
-    Eight doublings take the FC's s×s map to 256·s; the branch starts from s = ceil(side / 256) and,
-    for an image that is not a multiple of 256, area-averages its output down to the image's size.
-    Every layer but the last is followed by LeakyReLU(0.2); the last gives the image itself
-    (normalized intensities, unbounded), so it is linear.
+    The paper's 256×256 images take eight doublings from the FC's 1×1 map, so all eight are stride 2.
+    A smaller image needs fewer doublings: the last ⌊log2(side)⌋ layers have stride 2 and the first
+    ones stride 1 (kernel 3, size-preserving), so that the branch works at its image's own size
+    instead of rendering 256×256 and throwing most of it away. A side that is not a power of two is
+    area-averaged down from the next one. Every layer but the last is followed by LeakyReLU(0.2);
+    the last gives the image itself (normalized intensities, unbounded), so it is linear.
     """
 
     def __init__(self, height: int, width: int, latent_dim: int, base_width: int, kernel_size: int):
         super().__init__()
         self.height, self.width = height, width
-        self.start = (math.ceil(height / 2 ** CONV_LAYERS), math.ceil(width / 2 ** CONV_LAYERS))
+        doublings = min(CONV_LAYERS, max(0, int(math.floor(math.log2(min(height, width))))))
+        self.start = (math.ceil(height / 2 ** doublings), math.ceil(width / 2 ** doublings))
         channels = decoder_channels(base_width)
         self.fc = nn.Linear(latent_dim + 1, channels[0] * self.start[0] * self.start[1])
         padding, output_padding = (kernel_size - 1) // 2, kernel_size % 2  # out = 2 · in for k = 3 or 4
         outs = [*channels[1:], 1]
-        self.convs = nn.ModuleList(
-            nn.ConvTranspose2d(c_in + 1, c_out, kernel_size, stride=2, padding=padding, output_padding=output_padding)
-            for c_in, c_out in zip(channels, outs)
-        )
+        convs = []
+        for i, (c_in, c_out) in enumerate(zip(channels, outs)):
+            if i < CONV_LAYERS - doublings:
+                convs.append(nn.ConvTranspose2d(c_in + 1, c_out, 3, stride=1, padding=1))
+            else:
+                convs.append(nn.ConvTranspose2d(c_in + 1, c_out, kernel_size, stride=2, padding=padding,
+                                                output_padding=output_padding))
+        self.convs = nn.ModuleList(convs)
         self.channels0 = channels[0]
 
     def forward(self, y: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
@@ -81,12 +88,28 @@ class HeadsetDecoder(nn.Module):
 
 
 class TrackingVAE(nn.Module):
-    """E, D and A_{y→z} trained together (eq. 9)."""
+    """E, D and A_{y→z} trained together (eq. 9).
+
+    A works on standardized z: ẑ = z_mean + z_scale ⊙ (W y + c), with z_mean and z_scale the
+    synthetic training frames' per-dimension mean and standard deviation (buffers, set by training).
+    The paper's z is the code of a VAE with a unit Gaussian prior, so roughly unit-variance per
+    dimension; standardizing gives any z that scale, so that λ_A = 0.1 weighs it as the paper does.
+    `regressor()` folds the scaling into the package's (A, b).
+    """
 
     def __init__(self, encoder: HeadsetEncoder, decoder: HeadsetDecoder, z_dim: int = 256):
         super().__init__()
         self.encoder, self.decoder = encoder, decoder
-        self.A = nn.Linear(encoder.latent_dim, z_dim)  # z = A y + b
+        self.A = nn.Linear(encoder.latent_dim, z_dim)
+        self.register_buffer("z_mean", torch.zeros(z_dim))
+        self.register_buffer("z_scale", torch.ones(z_dim))
+
+    def regress(self, y: torch.Tensor) -> torch.Tensor:
+        return self.z_mean + self.z_scale * self.A(y)
+
+    def regressor(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(A, b) of z = A y + b in z's own units."""
+        return self.z_scale[:, None] * self.A.weight, self.z_mean + self.z_scale * self.A.bias
 
     def forward(self, H: dict[str, torch.Tensor], R: torch.Tensor, sample: bool = True,
                 generator: torch.Generator | None = None, decode: bool = True):
@@ -100,28 +123,34 @@ class TrackingVAE(nn.Module):
         else:
             y = mu
         H_hat = self.decoder(y, R) if decode else None
-        return {"H_hat": H_hat, "mu": mu, "log_sigma": log_sigma, "y": y, "z_hat": self.A(y)}
+        return {"H_hat": H_hat, "mu": mu, "log_sigma": log_sigma, "y": y, "z_hat": self.regress(y),
+                "z_scale": self.z_scale}
 
 
 def loss_eq9(H: dict[str, torch.Tensor], out: dict, z: torch.Tensor, synthetic: torch.Tensor,
              lambdas: tuple[float, float, float] = (LAMBDA_H, LAMBDA_A, LAMBDA_Y)):
     """λ_H ‖H − Ĥ‖² + λ_A ‖z − A y‖² + λ_Y KL(N(mu, σ) ‖ N(0, I)), λ = (1, 0.1, 0.1) (paper §5.1).
 
-    Each term is a mean (over pixels and roles; over the z dimensions and the synthetic frames; over
-    the latent dimensions), so the paper's λs weigh terms of like scale whatever the image size. The
-    A term uses synthetic frames only — z is known only for them — and real frames' z may be NaN.
+    Each term is what the paper writes, a squared norm (or the KL) of one headset frame: a sum over
+    its pixels (all three images), over z's dimensions, over y's dimensions; then averaged over the
+    frames of the batch. Summing is what makes λ_Y mean something: averaging the image term over
+    pixels instead would weigh each pixel thousands of times less against the KL, and y collapses
+    to the prior. z − A y is measured in standardized z (`out["z_scale"]`, see TrackingVAE). The A term
+    uses synthetic frames only — z is known only for them — and real frames' z may be NaN.
     Returns (total, {"H": ..., "A": ..., "KL": ...}).
     """
-    recon = torch.stack([F.mse_loss(out["H_hat"][r], H[r]) for r in ROLES]).mean()
+    n = z.shape[0]
+    recon = sum(((out["H_hat"][r] - H[r]) ** 2).sum() for r in ROLES) / n
     mask = synthetic.bool().view(-1, 1)
     # Real frames' z is unknown (NaN): replace it before subtracting, since a NaN in the branch that
     # torch.where drops still poisons the gradient.
     z_known = torch.where(mask, z, out["z_hat"].detach())
-    sq = torch.where(mask, (z_known - out["z_hat"]) ** 2, torch.zeros_like(out["z_hat"]))
-    n_syn = mask.sum()
-    a_term = sq.sum() / (n_syn * z.shape[1]).clamp(min=1)
+    scale = out.get("z_scale")
+    err = (z_known - out["z_hat"]) if scale is None else (z_known - out["z_hat"]) / scale
+    sq = torch.where(mask, err ** 2, torch.zeros_like(err))
+    a_term = sq.sum() / mask.sum().clamp(min=1)
     mu, log_sigma = out["mu"], out["log_sigma"]
-    kl = (0.5 * (mu ** 2 + torch.exp(2 * log_sigma) - 1 - 2 * log_sigma)).mean()
+    kl = (0.5 * (mu ** 2 + torch.exp(2 * log_sigma) - 1 - 2 * log_sigma)).sum() / n
     l_h, l_a, l_y = lambdas
     total = l_h * recon + l_a * a_term + l_y * kl
     return total, {"H": recon.detach(), "A": a_term.detach(), "KL": kl.detach()}

@@ -65,11 +65,18 @@ def test_export_from_a_checkpoint_matches_pytorch(tmp_path, real_recording, synt
     assert worst <= 1e-4
 
 
-def test_regressor_bias_starts_at_the_mean_z(tmp_path, real_recording, synthetic_recording):
+def test_regressor_works_on_standardized_z(tmp_path, real_recording, synthetic_recording):
     ckpt = train(config(tmp_path, real_recording, synthetic_recording, steps=1, lr=1e-12), progress=False)
     model, _, _ = load_checkpoint(ckpt)
     _, _, z = hmdtrack.RecordingReader(str(synthetic_recording)).read_groundtruth("z")
-    np.testing.assert_allclose(model.A.bias.detach().numpy(), z.mean(axis=0), atol=1e-4)
+    np.testing.assert_allclose(model.z_mean.numpy(), z.mean(axis=0), atol=1e-4)
+    np.testing.assert_allclose(model.z_scale.numpy(), z.std(axis=0), rtol=1e-4)
+    # The package's (A, b) fold the standardization in: A y + b equals the model's own regression.
+    y = torch.randn(5, model.encoder.latent_dim, dtype=torch.float64)
+    A, b = (t.double() for t in model.regressor())
+    with torch.no_grad():
+        expected = model.double().regress(y)
+    torch.testing.assert_close(y @ A.T + b, expected)
 
 
 def test_baseline_trains_without_real_frames(tmp_path, real_recording, synthetic_recording):

@@ -34,6 +34,9 @@ def test_decoder_follows_the_paper():
     assert not any(isinstance(m, (torch.nn.BatchNorm2d, torch.nn.InstanceNorm2d, torch.nn.GroupNorm,
                                   torch.nn.LayerNorm)) for m in d.modules())
     assert decoder_channels(16) == [16, 16, 8, 8, 4, 4, 2, 2]
+    # A 64×64 image needs six doublings from 1×1: the first two layers keep the size.
+    small = HeadsetDecoder({r: (64, 64) for r in ROLES}, base_width=16).branches["mouth"]
+    assert [c.stride for c in small.convs] == [(1, 1)] * 2 + [(2, 2)] * 6 and small.start == (1, 1)
     with torch.no_grad():
         out = HeadsetDecoder(SMALL, base_width=8)(torch.zeros(2, 256), torch.tensor([0.0, 1.0]))
     assert {r: tuple(v.shape) for r, v in out.items()} == {r: (2, 1, *SMALL[r]) for r in ROLES}
@@ -55,12 +58,12 @@ def test_loss_against_hand_computed_values():
     log_sigma = torch.tensor([[0.0, np.log(2.0)], [0.0, 0.0]], dtype=torch.float32)
     z = torch.tensor([[1.0, 2.0, 3.0], [float("nan")] * 3])  # the second frame is real: z unknown
     z_hat = torch.tensor([[0.0, 2.0, 5.0], [9.0, 9.0, 9.0]])
-    out = {"H_hat": H_hat, "mu": mu, "log_sigma": log_sigma, "z_hat": z_hat}
+    out = {"H_hat": H_hat, "mu": mu, "log_sigma": log_sigma, "z_hat": z_hat, "z_scale": torch.tensor([1.0, 2.0, 1.0])}
     total, parts = loss_eq9(H, out, z, synthetic=torch.tensor([1.0, 0.0]))
-    recon = (1 + 4 + 9) / 3  # mean over roles of per-pixel squared error
-    a_term = (1 + 0 + 4) / 3  # the synthetic frame only, mean over z's dimensions
-    # KL per dim: 0.5 (mu² + σ² − 1 − 2 log σ): [0.5, 0.5 (4 − 1 − 2 ln 2)], [0, 0]
-    kl = (0.5 + 0.5 * (3 - 2 * np.log(2.0))) / 4
+    recon = 2 * (1 + 4 + 9)  # per frame, the sum over both pixels of all three images; both frames alike
+    a_term = 1 + 0 + 4  # the synthetic frame only, the sum over z's dimensions in units of z_scale
+    # KL per dim: 0.5 (mu² + σ² − 1 − 2 log σ): [0.5, 0.5 (4 − 1 − 2 ln 2)], [0, 0]; summed, per frame
+    kl = (0.5 + 0.5 * (3 - 2 * np.log(2.0))) / 2
     assert parts["H"].item() == pytest.approx(recon)
     assert parts["A"].item() == pytest.approx(a_term)
     assert parts["KL"].item() == pytest.approx(kl, rel=1e-6)
