@@ -18,15 +18,21 @@ def scores(z_true: np.ndarray, z_pred: np.ndarray) -> dict:
             "per_dim_r2_median": float(np.median(1 - nmse_d))}
 
 
-def evaluate(models: list[str], recording: str) -> dict:
+def evaluate(models: list[str], recording: str, int8: bool = False) -> dict:
+    """Scores of each package (and, with `int8`, of its int8 encoder where it has one: `"encoder":
+    "int8"`) on a recording with groundtruth/z.csv, through the C++ Tracker."""
     reader = hmdtrack.RecordingReader(recording)
     if not reader.has_groundtruth("z.csv"):
         raise hmdtrack.Error(f"{recording}: no groundtruth/z.csv to evaluate against")
     _, truth_t, truth = reader.read_groundtruth("z")
     rate = max(c.rate_hz for c in reader.cameras if c.role in hmdtrack.ROLES)
     out = {"recording": recording, "domain": reader.info.domain, "frames": 0, "models": []}
-    for path in models:
-        tracker = hmdtrack.Tracker(recording, path)  # the runtime: sync, preprocessing, ONNX Runtime, A
+    runs = [(path, False) for path in models]
+    if int8:
+        runs += [(path, True) for path in models if hmdtrack.ModelPackage.load(path).has_int8]
+    for path, quantized in runs:
+        # The runtime: sync, preprocessing, ONNX Runtime, A.
+        tracker = hmdtrack.Tracker(recording, path, int8=quantized)
         results = list(tracker)
         t = np.array([r.timestamp for r in results], np.int64)
         idx = match_groundtruth(t, truth_t, hmdtrack.tolerance_for_rate(rate))
@@ -34,5 +40,5 @@ def evaluate(models: list[str], recording: str) -> dict:
         pred = np.stack([r.z for r in results])[ok].astype(np.float64)
         out["frames"] = int(ok.sum())
         out["models"].append({"path": path, "name": tracker.model_name, "trained": tracker.model_trained,
-                              **scores(truth[idx[ok]], pred)})
+                              "encoder": "int8" if quantized else "float", **scores(truth[idx[ok]], pred)})
     return out

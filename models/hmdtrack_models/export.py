@@ -14,6 +14,8 @@ from . import package
 from .encoder import ROLES, HeadsetEncoder
 
 OPSET = 17
+INT8_FILE = "encoder_int8.onnx"
+CALIBRATION_FRAMES = 300  # real headset frames the int8 encoder's activation ranges are measured on
 # Inputs are intensities in [0, 1] mapped to [-1, 1]: x = (p / p_max - 0.5) / 0.5.
 DEFAULT_NORMALIZATION = {"mean": 0.5, "std": 0.5}
 
@@ -29,9 +31,51 @@ def export_onnx(encoder: HeadsetEncoder, path: Path) -> None:
                           dynamic_axes=axes, opset_version=OPSET, do_constant_folding=True)
 
 
+def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_recording: Path,
+                  frames: int = CALIBRATION_FRAMES) -> dict:
+    """A statically quantized copy of the encoder (ONNX Runtime's quantization tools): QDQ format,
+    int8 weights per output channel, uint8 activations whose ranges are measured on real headset
+    frames of `calibration_recording`, preprocessed exactly as at run time. Returns what was done."""
+    import hmdtrack
+    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    reader = hmdtrack.RecordingReader(str(calibration_recording))
+    if reader.info.domain != "real":
+        raise hmdtrack.Error(f"{calibration_recording}: --calibration-recording must be a real-domain recording "
+                             f"(the int8 encoder runs on real headset frames), got domain '{reader.info.domain}'")
+    spec = [{"role": i["role"], "name": i["name"], "width": i["width"], "height": i["height"],
+             **i["normalization"]} for i in inputs]
+    batches = []
+    for frame in hmdtrack.HeadsetFrames(str(calibration_recording), spec):
+        batches.append({i["name"]: frame["inputs"][i["role"]][None, None] for i in inputs})
+    if len(batches) < 10:
+        raise hmdtrack.Error(f"{calibration_recording}: {len(batches)} complete headset frames; int8 calibration "
+                             f"needs at least 10")
+    pick = np.linspace(0, len(batches) - 1, min(frames, len(batches))).round().astype(int)
+
+    class Frames(CalibrationDataReader):
+        def __init__(self):
+            self.it = iter(batches[k] for k in pick)
+
+        def get_next(self):
+            return next(self.it, None)
+
+    pre = out.with_suffix(".pre.onnx")
+    try:
+        quant_pre_process(str(float_model), str(pre), skip_symbolic_shape=True)
+        quantize_static(str(pre), str(out), Frames(), quant_format=QuantFormat.QDQ, per_channel=True,
+                        weight_type=QuantType.QInt8, activation_type=QuantType.QUInt8)
+    finally:
+        pre.unlink(missing_ok=True)
+    return {"format": "QDQ", "weights": "int8, per channel", "activations": "uint8, per tensor, min-max",
+            "calibration_recording": str(calibration_recording), "calibration_frames": len(pick)}
+
+
 def write_package(out: Path, encoder: HeadsetEncoder, A: np.ndarray, b: np.ndarray, *, name: str,
-                  trained: bool, description: str) -> Path:
-    """Writes a complete package and checks it with the C++ loader."""
+                  trained: bool, description: str, int8_calibration: Path | None = None) -> Path:
+    """Writes a complete package (with an int8 encoder beside the float one when given a real
+    recording to calibrate it on) and checks it with the C++ loader."""
     out.mkdir(parents=True, exist_ok=False)
     export_onnx(encoder, out / package.ENCODER_FILE)
     package.write_regressor(out, A, b)
@@ -39,8 +83,12 @@ def write_package(out: Path, encoder: HeadsetEncoder, A: np.ndarray, b: np.ndarr
                "normalization": dict(DEFAULT_NORMALIZATION)} for r in ROLES]
     producer = {"tool": "hmdtrack_models.export", "torch": torch.__version__, "opset": OPSET,
                 "encoder": encoder.config()}
+    int8_file = None
+    if int8_calibration is not None:
+        producer["int8"] = quantize_int8(out / package.ENCODER_FILE, out / INT8_FILE, inputs, int8_calibration)
+        int8_file = INT8_FILE
     package.write_manifest(out, name=name, trained=trained, description=description, inputs=inputs,
-                           y_dim=encoder.latent_dim, z_dim=A.shape[0], producer=producer)
+                           y_dim=encoder.latent_dim, z_dim=A.shape[0], producer=producer, int8_file=int8_file)
     import hmdtrack  # the C++ loader is the one validator of packages
 
     hmdtrack.ModelPackage.load(str(out))
@@ -56,7 +104,7 @@ def untrained(seed: int, input_size: int, base_width: int, kernel_size: int, z_d
     return encoder, regressor.weight.detach().numpy(), regressor.bias.detach().numpy()
 
 
-def export_checkpoint(checkpoint: Path, out: Path, name: str) -> Path:
+def export_checkpoint(checkpoint: Path, out: Path, name: str, int8_calibration: Path | None = None) -> Path:
     """A trained package from a training checkpoint: the encoder and A_{y→z} (the decoder stays behind)."""
     from .train import load_checkpoint
 
@@ -67,19 +115,26 @@ def export_checkpoint(checkpoint: Path, out: Path, name: str) -> Path:
     desc = (f"{kind}, {step} steps, {config.input_size}x{config.input_size} inputs, encoder base width "
             f"{config.base_width}, kernel {config.kernel_size}; trained on {len(config.synthetic)} synthetic and "
             f"{0 if config.baseline else len(config.real)} real recordings")
-    return write_package(out, model.encoder, A, b, name=name, trained=True, description=desc)
+    return write_package(out, model.encoder, A, b, name=name, trained=True, description=desc,
+                         int8_calibration=int8_calibration)
 
 
 def export_main(args: argparse.Namespace) -> int:
+    if args.int8 and args.calibration_recording is None:
+        print("hmdtrack export: --int8 needs --calibration-recording DIR (real headset frames)", file=sys.stderr)
+        return 2
     if args.checkpoint is not None:
         if args.init_seed is not None:
             print("hmdtrack export: give a CHECKPOINT or --init-seed N, not both", file=sys.stderr)
             return 2
-        export_checkpoint(args.checkpoint, args.out, args.name)
+        export_checkpoint(args.checkpoint, args.out, args.name, args.calibration_recording if args.int8 else None)
         print(f"wrote {args.out}")
         return 0
     if args.init_seed is None:
         print("hmdtrack export: give a CHECKPOINT or --init-seed N", file=sys.stderr)
+        return 2
+    if args.int8:
+        print("hmdtrack export: --int8 quantizes a trained encoder; give a CHECKPOINT", file=sys.stderr)
         return 2
     encoder, A, b = untrained(args.init_seed, args.input_size, args.base_width, args.kernel_size)
     desc = (f"UNTRAINED: random initialization (seed {args.init_seed}), {args.input_size}x{args.input_size} inputs, "

@@ -65,6 +65,32 @@ def test_export_from_a_checkpoint_matches_pytorch(tmp_path, real_recording, synt
     assert worst <= 1e-4
 
 
+def test_int8_export_stays_close_to_pytorch(tmp_path, real_recording, synthetic_recording):
+    cfg = config(tmp_path, real_recording, synthetic_recording, steps=30, input_size=64, base_width=8)
+    ckpt = train(cfg, progress=False)
+    package = export_checkpoint(ckpt, tmp_path / "pkg", "test", int8_calibration=real_recording)
+    p = hmdtrack.ModelPackage.load(str(package))
+    assert p.encoder_path(int8=True).name == "encoder_int8.onnx"
+    int8 = hmdtrack.Encoder(p, intra_op_threads=1, int8=True)
+    model, _, _ = load_checkpoint(ckpt)
+    got, want = [], []
+    for frame in hmdtrack.HeadsetFrames(str(real_recording), p.inputs):
+        x = frame["inputs"]
+        got.append(int8.run(x["mouth"], x["eye_left"], x["eye_right"])[0])
+        with torch.no_grad():
+            want.append(model.encoder(*(torch.from_numpy(x[r])[None, None] for r in hmdtrack.ROLES))[0].numpy()[0])
+    got, want = np.array(got), np.array(want)
+    # The bound for int8: the RMS error of mu_y below 3 % of mu_y's RMS, no element off by more than
+    # 0.01, and correlation above 0.999 (measured: 1.3 %, 0.0026, 0.99991). How int8 changes z on a
+    # trained model is measured in models/README.md.
+    err = got - want
+    assert np.sqrt(np.mean(err ** 2)) < 0.03 * np.sqrt(np.mean(want ** 2))
+    assert np.abs(err).max() <= 0.01
+    assert np.corrcoef(got.ravel(), want.ravel())[0, 1] > 0.999
+    with pytest.raises(hmdtrack.Error, match="real-domain"):
+        export_checkpoint(ckpt, tmp_path / "pkg2", "test", int8_calibration=synthetic_recording)
+
+
 def test_regressor_works_on_standardized_z(tmp_path, real_recording, synthetic_recording):
     ckpt = train(config(tmp_path, real_recording, synthetic_recording, steps=1, lr=1e-12), progress=False)
     model, _, _ = load_checkpoint(ckpt)
@@ -130,3 +156,18 @@ def test_ddp_with_two_cpu_processes(tmp_path, real_recording, synthetic_recordin
     assert len(losses(out)) == 3
     _, _, step = load_checkpoint(out / "checkpoint.pt")
     assert step == 3
+
+
+def test_translate_writes_the_grid(tmp_path, real_recording, synthetic_recording):
+    import cv2
+    from hmdtrack_models.translate import TILE, translate
+
+    ckpt = train(config(tmp_path, real_recording, synthetic_recording, steps=2), progress=False)
+    out = translate(ckpt, real_recording, tmp_path / "grid.png", frames=3)
+    grid = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
+    # Three roles across; per frame three rows (input, as itself, as the other modality) and a gap.
+    assert grid.shape[1] == 3 * TILE and grid.shape[0] == 54 + 3 * (3 * TILE) + 2 * 4
+    baseline = train(config(tmp_path, real_recording, synthetic_recording, "b", real=[], baseline=True, steps=1),
+                     progress=False)
+    with pytest.raises(hmdtrack.Error, match="no decoder"):
+        translate(baseline, real_recording, tmp_path / "x.png")

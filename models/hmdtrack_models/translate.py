@@ -1,0 +1,59 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Modality translation (paper Fig. 11): headset frames of one modality encoded by E and decoded by
+D(y, R) both as their own modality and as the other one. If the VAE has learned a code y common to
+both, the translated images show the same expression — the property §5.1's A relies on."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import hmdtrack
+import numpy as np
+import torch
+
+from .data import ROLES, load_recordings
+from .train import load_checkpoint
+
+TILE = 96  # pixels per image in the grid
+
+
+def _tile(x: np.ndarray, mean: float, std: float) -> np.ndarray:
+    p = np.clip((x * std + mean) * 255.0, 0, 255).astype(np.uint8)
+    return cv2.resize(p, (TILE, TILE), interpolation=cv2.INTER_NEAREST if p.shape[0] < TILE else cv2.INTER_AREA)
+
+
+def translate(checkpoint: str | Path, recording: str | Path, out: str | Path, frames: int = 6) -> Path:
+    """Writes a grid: per frame, a row of the three inputs, then their reconstruction in their own
+    modality, then their translation into the other modality."""
+    model, config, _ = load_checkpoint(checkpoint)
+    if config.baseline:
+        raise hmdtrack.Error(f"{checkpoint}: the synthetic-only baseline has no decoder to translate with")
+    data = load_recordings([str(recording)], config.inputs(), config.z_dim)
+    if len(data) == 0:
+        raise hmdtrack.Error(f"{recording}: no complete headset frames")
+    real = bool(data.real[0])
+    pick = np.linspace(0, len(data) - 1, min(frames, len(data))).round().astype(int)
+    H = {r: torch.from_numpy(data.inputs[r][pick]) for r in ROLES}
+    R_own = torch.full((len(pick),), float(real))
+    with torch.no_grad():
+        mu, _ = model.encoder(*(H[r] for r in ROLES))
+        own = model.decoder(mu, R_own)
+        other = model.decoder(mu, 1 - R_own)
+    norm = config.inputs()[0]
+    mean, std = norm["mean"], norm["std"]
+    rows = []
+    for i in range(len(pick)):
+        for images in (H, own, other):
+            rows.append(np.hstack([_tile(images[r][i, 0].numpy(), mean, std) for r in ROLES]))
+        rows.append(np.full((4, TILE * len(ROLES)), 255, np.uint8))
+    grid = np.vstack(rows[:-1])
+    labels = ["input (" + ("real" if real else "synthetic") + ")", "decoded as " + ("real" if real else "synthetic"),
+              "decoded as " + ("synthetic" if real else "real")]
+    legend = np.full((18 * len(labels), grid.shape[1]), 255, np.uint8)
+    for k, text in enumerate(labels):
+        cv2.putText(legend, f"row {k + 1}: {text}", (4, 13 + 18 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.4, 0, 1)
+    out = Path(out)
+    if not cv2.imwrite(str(out), np.vstack([legend, grid])):
+        raise hmdtrack.Error(f"{out}: cannot write the image (is the extension .png?)")
+    return out
