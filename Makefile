@@ -23,12 +23,13 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 SOURCES := $(shell find sdk bindings models/hmdtrack_models calibration/hmdtrack_calibration cmake -type f \( -name '*.cpp' -o -name '*.hpp' -o -name '*.py' -o -name 'CMakeLists.txt' -o -name '*.cmake' \) 2>/dev/null) CMakeLists.txt pyproject.toml
 
-.PHONY: help setup setup-runtime demo demo-calibration test test-cpp test-python test-asan lint clean
+.PHONY: help setup setup-runtime demo demo-calibration test test-cpp test-python test-asan test-tsan lint clean
 
 help:
 	@echo "make demo       track the bundled recording with the bundled model (does all set-up)"
 	@echo "make test       the whole test suite: C++ (ctest) and Python (pytest), and lint"
 	@echo "make test-asan  the C++ tests under AddressSanitizer + UndefinedBehaviorSanitizer"
+	@echo "make test-tsan  the threaded pipeline's C++ tests under ThreadSanitizer"
 	@echo "make setup      only the set-up (idempotent)"
 
 # --- set-up ---------------------------------------------------------------------------------------
@@ -116,6 +117,16 @@ test-asan: setup
 	cmake --build $(BUILD)/asan -j $(JOBS)
 	ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
 	  ctest --test-dir $(BUILD)/asan --output-on-failure -j $(JOBS)
+
+# ThreadSanitizer over the tests of what runs on several threads (frame pool, queues, sources, the
+# live tracker). ONNX Runtime itself is not instrumented; its thread pool is kept to the calling thread
+# (intra-op threads 1) so that what TSan sees is ours.
+test-tsan: setup
+	cmake -S . -B $(BUILD)/tsan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DONNXRUNTIME_ROOT=$(ONNXRUNTIME_ROOT) \
+	  -DHMDTRACK_SANITIZE="thread"
+	cmake --build $(BUILD)/tsan -j $(JOBS)
+	HMDTRACK_TEST_ORT_THREADS=1 TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1:suppressions=$(CURDIR)/tests/cpp/tsan.supp \
+	  $(BUILD)/tsan/tests/cpp/hmdtrack_tests --gtest_filter='FramePool*:BoundedQueue*:LiveTracker*:PushSource*:Sync*'
 
 clean:
 	rm -rf $(BUILD)

@@ -7,12 +7,17 @@ add_library(hmdtrack STATIC
   src/record/reader.cpp
   src/record/writer.cpp
   src/sync/synchronizer.cpp
+  src/capture/frame.cpp
+  src/capture/replay_source.cpp
+  src/capture/push_source.cpp
   src/image/preprocess.cpp
   src/infer/npy.cpp
   src/infer/model_package.cpp
   src/infer/encoder.cpp
   src/pipeline/headset_frames.cpp
   src/pipeline/tracker.cpp
+  src/pipeline/live_tracker.cpp
+  src/pipeline/sinks.cpp
 )
 add_library(hmdtrack::hmdtrack ALIAS hmdtrack)
 target_include_directories(hmdtrack

@@ -8,44 +8,63 @@ import sys
 import time
 from pathlib import Path
 
-from . import Error, Tracker, onnxruntime_version, version
+from . import Error, LiveTracker, onnxruntime_version, version
 
 PREVIEW_DIMS = 4  # z values shown per row by `run`
 
 
 def _run(args: argparse.Namespace) -> int:
-    tracker = Tracker(str(args.recording), str(args.model), intra_op_threads=args.threads)
+    osc = None
+    if args.osc is not None:
+        host, sep, port = args.osc.rpartition(":")
+        if not sep or not port.isdigit():
+            print(f"hmdtrack run: --osc expects HOST:PORT, got {args.osc!r}", file=sys.stderr)
+            return 2
+        osc = (host or "127.0.0.1", int(port))
+    tracker = LiveTracker.replay(str(args.recording), str(args.model), realtime=args.realtime, speed=args.speed,
+                                 loop=args.loop, intra_op_threads=args.threads, int8=args.int8, osc=osc,
+                                 csv=None if args.out is None else str(args.out))
     if not tracker.model_trained:
         print(f"note: model '{tracker.model_name}' is an untrained model (random weights): z is not meaningful yet",
               file=sys.stderr)
-    out = None
-    if args.out is not None:
-        out = open(args.out, "w", encoding="utf-8")  # noqa: SIM115 - closed in finally
+    started = time.perf_counter()
+    last_line, count, latencies = started, 0, []
+    tracker.start()
     try:
-        started = time.perf_counter()
-        first = True
-        for result in tracker:
-            z = result.z
-            if out is not None:
-                if first:
-                    out.write("#timestamp [ns]," + ",".join(f"z{i}" for i in range(len(z))) + "\n")
-                out.write(f"{result.timestamp}," + ",".join(f"{v:.9g}" for v in z) + "\n")
+        while True:
+            result = tracker.next(1.0)
+            if result is None:
+                if tracker.finished:
+                    break
+                continue
+            count += 1
+            latencies.append(result.latency_ns / 1e6)
             if not args.quiet:
-                preview = " ".join(f"{v:+.4f}" for v in z[:PREVIEW_DIMS])
+                preview = " ".join(f"{v:+.4f}" for v in result.z[:PREVIEW_DIMS])
                 print(f"{result.timestamp} z[0:{PREVIEW_DIMS}]= {preview}")
-            first = False
-        elapsed = time.perf_counter() - started
+            elif args.realtime and time.perf_counter() - last_line >= 1.0:
+                # A live line: rate and capture-to-z latency over the last second.
+                now = time.perf_counter()
+                recent = sorted(latencies)
+                print(f"\r{count / (now - started):6.1f} Hz  latency p50 {recent[len(recent) // 2]:.2f} ms  "
+                      f"p99 {recent[int(0.99 * (len(recent) - 1))]:.2f} ms  results {count}", end="",
+                      file=sys.stderr, flush=True)
+                last_line, latencies = now, []
     finally:
-        if out is not None:
-            out.close()
+        tracker.stop()
+    elapsed = time.perf_counter() - started
     s = tracker.stats
     sync = s["sync"]
-    dropped = sum(sync["unmatched"]) + sum(sync["out_of_order"]) + sum(sync["flushed"])
+    dropped = sum(sync["unmatched"]) + sum(sync["out_of_order"]) + sum(sync["flushed"]) + s["capture_dropped"]
     rate = s["results"] / elapsed if elapsed > 0 else 0.0
+    mode = "real-time replay" if args.realtime else "deterministic replay"
+    if args.quiet and args.realtime:
+        print(file=sys.stderr)
     print(
         f"frames in: {s['frames_in']}  headset frames out: {s['results']}  dropped: {dropped} "
-        f"(unmatched {sync['unmatched']}, out of order {sync['out_of_order']}, left at end {sync['flushed']})  "
-        f"max skew: {sync['max_abs_skew_ns'] / 1e6:.3f} ms  rate: {rate:.1f} Hz (deterministic replay)",
+        f"(unmatched {sync['unmatched']}, out of order {sync['out_of_order']}, left at end {sync['flushed']}, "
+        f"pipeline behind {s['capture_dropped']})  max skew: {sync['max_abs_skew_ns'] / 1e6:.3f} ms  "
+        f"rate: {rate:.1f} Hz ({mode})",
         file=sys.stderr if args.quiet else sys.stdout,
     )
     return 0
@@ -86,14 +105,24 @@ def _eval(args: argparse.Namespace) -> int:
 
     from hmdtrack_models.evaluate import evaluate
 
-    report = evaluate([str(m) for m in args.model], str(args.recording))
+    report = evaluate([str(m) for m in args.model], str(args.recording), int8=args.int8)
     if args.json:
         print(json.dumps(report))
     else:
         print(f"{report['recording']} ({report['domain']}): {report['frames']} frames")
         for m in report["models"]:
-            print(f"  {m['path']}: r2 {m['r2']:.4f}  nmse {m['nmse']:.4f}  "
+            print(f"  {m['path']} ({m['encoder']}): r2 {m['r2']:.4f}  nmse {m['nmse']:.4f}  "
                   f"per-dim r2 median {m['per_dim_r2_median']:.4f}")
+    return 0
+
+
+def _translate(args: argparse.Namespace) -> int:
+    try:
+        from hmdtrack_models.translate import translate
+    except ImportError as e:  # torch is an optional dependency
+        print(f"hmdtrack translate needs PyTorch (pip install 'hmdtrack[models]'): {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {translate(args.model, args.recording, args.out, args.frames)}", file=sys.stderr)
     return 0
 
 
@@ -132,6 +161,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--model", type=Path, required=True, help="model package folder (docs/model-package.md)")
     run.add_argument("--out", type=Path, help="write '#timestamp [ns],z0..' rows to this CSV file")
     run.add_argument("--threads", type=int, default=0, help="ONNX Runtime intra-op threads (0: its default)")
+    run.add_argument("--realtime", action="store_true",
+                     help="pace the replay by its timestamps, like live cameras (frames may drop); default: "
+                          "deterministic, every frame at the pipeline's pace")
+    run.add_argument("--speed", type=float, default=1.0, help="real-time replay speed factor")
+    run.add_argument("--loop", action="store_true", help="start the recording over at its end (Ctrl-C stops)")
+    run.add_argument("--osc", metavar="HOST:PORT", help="send z and status as OSC messages over UDP (docs/tracker.md)")
+    run.add_argument("--int8", action="store_true", help="run the package's int8 encoder")
     run.add_argument("--quiet", action="store_true", help="no per-frame rows on stdout")
     run.set_defaults(func=_run)
 
@@ -181,8 +217,16 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("eval", help="z of model packages against ground truth, through the C++ runtime")
     ev.add_argument("--model", type=Path, action="append", required=True, help="model package (repeatable)")
     ev.add_argument("--recording", type=Path, required=True, help="a recording with groundtruth/z.csv")
+    ev.add_argument("--int8", action="store_true", help="also score the int8 encoder of packages that have one")
     ev.add_argument("--json", action="store_true", help="one JSON object on stdout")
     ev.set_defaults(func=_eval)
+
+    tl = sub.add_parser("translate", help="decode headset frames as the other modality (paper Fig. 11)")
+    tl.add_argument("--model", type=Path, required=True, help="a training checkpoint (checkpoint.pt)")
+    tl.add_argument("--recording", type=Path, required=True, help="frames of one modality")
+    tl.add_argument("--out", type=Path, required=True, help="the grid image (.png)")
+    tl.add_argument("--frames", type=int, default=6, help="frames in the grid, spread over the recording")
+    tl.set_defaults(func=_translate)
 
     export = sub.add_parser("export", help="write a model package from an encoder (needs PyTorch)")
     export.add_argument("checkpoint", nargs="?", type=Path,
@@ -194,6 +238,10 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--base-width", type=int, default=16, help="channels of the first conv layer (untrained)")
     export.add_argument("--kernel-size", type=int, default=3, help="conv kernel size (untrained)")
     export.add_argument("--name", default="default")
+    export.add_argument("--int8", action="store_true",
+                        help="also write a statically quantized encoder (QDQ, int8 weights per channel)")
+    export.add_argument("--calibration-recording", type=Path,
+                        help="real-domain recording whose frames calibrate the int8 activation ranges")
     export.set_defaults(func=_export)
 
     try:

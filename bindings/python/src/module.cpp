@@ -362,4 +362,102 @@ NB_MODULE(_core, m) {
       })
       .def_prop_ro("model_name", [](const Tracker& t) { return t.manifest().name; })
       .def_prop_ro("model_trained", [](const Tracker& t) { return t.manifest().trained; });
+
+  // ---- the real-time tracker ---------------------------------------------------------------------
+  nb::class_<LiveResult>(m, "LiveResult", "One z of the real-time tracker (OpenXR-like: sample time, validity, confidence).")
+      .def_ro("sequence", &LiveResult::sequence)
+      .def_ro("timestamp", &LiveResult::timestamp, "ns: capture time of the headset frame (its mouth frame)")
+      .def_ro("host_capture_ns", &LiveResult::host_capture_ns)
+      .def_ro("host_done_ns", &LiveResult::host_done_ns)
+      .def_ro("latency_ns", &LiveResult::latency_ns, "capture → z, host clock")
+      .def_ro("frame_timestamps", &LiveResult::frame_timestamps)
+      .def_ro("frame_sequence", &LiveResult::frame_sequence)
+      .def_ro("skew_ns", &LiveResult::skew_ns)
+      .def_ro("sync_ns", &LiveResult::sync_ns)
+      .def_ro("preprocess_ns", &LiveResult::preprocess_ns)
+      .def_ro("encode_ns", &LiveResult::encode_ns)
+      .def_ro("regress_ns", &LiveResult::regress_ns)
+      .def_ro("confidence", &LiveResult::confidence, "exp(−mean σ²) over y's dimensions")
+      .def_ro("is_valid", &LiveResult::is_valid)
+      // Views into the result (no copy); the array keeps the result alive.
+      .def_prop_ro("z", [](nb::handle self) {
+            const auto& r = nb::cast<const LiveResult&>(self);
+            return nb::ndarray<nb::numpy, const float, nb::ndim<1>>(r.z.data(), {static_cast<size_t>(r.z_dim)}, self);
+          }, nb::rv_policy::reference_internal)
+      .def_prop_ro("y", [](nb::handle self) {
+            const auto& r = nb::cast<const LiveResult&>(self);
+            return nb::ndarray<nb::numpy, const float, nb::ndim<1>>(r.y.data(), {static_cast<size_t>(r.y_dim)}, self);
+          }, nb::rv_policy::reference_internal, "mu_y")
+      .def_prop_ro("log_sigma", [](nb::handle self) {
+            const auto& r = nb::cast<const LiveResult&>(self);
+            return nb::ndarray<nb::numpy, const float, nb::ndim<1>>(r.log_sigma.data(), {static_cast<size_t>(r.y_dim)}, self);
+          }, nb::rv_policy::reference_internal);
+
+  nb::class_<LiveTracker>(m, "LiveTracker",
+                          "The real-time tracker: a source's frames through bounded queues, sync, preprocessing, "
+                          "ONNX Runtime and A, on its own threads (docs/tracker.md).")
+      .def_static("replay", [](const std::filesystem::path& recording, const std::filesystem::path& model, bool realtime,
+                               double speed, bool loop, int threads, bool int8,
+                               const std::map<std::string, std::array<int, 4>>& crops,
+                               std::optional<std::pair<std::string, int>> osc, std::optional<std::filesystem::path> csv) {
+            ReplayOptions replay;
+            replay.realtime = realtime;
+            replay.speed = speed;
+            replay.loop = loop;
+            LiveTrackerOptions options;
+            options.encoder = {threads, int8};
+            options.crops = crops_arg(crops);
+            // Deterministic replay never drops: the queue holds the source back instead.
+            options.capture_policy = realtime ? DropPolicy::drop_oldest : DropPolicy::block;
+            if (!realtime) options.sync_queue = 16;
+            std::unique_ptr<LiveTracker> t;
+            {
+              nb::gil_scoped_release release;
+              t = std::make_unique<LiveTracker>(std::make_unique<ReplaySource>(recording, replay), model, options);
+              if (osc) t->add_sink(std::make_shared<OscSender>(osc->first, osc->second));
+              if (csv) t->add_sink(std::make_shared<CsvSink>(*csv));
+            }
+            return t.release();
+          }, "recording"_a, "model"_a, "realtime"_a = false, "speed"_a = 1.0, "loop"_a = false,
+          "intra_op_threads"_a = 0, "int8"_a = false, "crops"_a = std::map<std::string, std::array<int, 4>>{},
+          "osc"_a = nb::none(), "csv"_a = nb::none(), nb::rv_policy::take_ownership,
+          "A tracker replaying a recording: realtime (paced, may drop like a live camera) or deterministic.")
+      .def("start", &LiveTracker::start, nb::call_guard<nb::gil_scoped_release>())
+      .def("stop", &LiveTracker::stop, nb::call_guard<nb::gil_scoped_release>())
+      .def_prop_ro("finished", &LiveTracker::finished)
+      .def("next", [](LiveTracker& t, double timeout_s) -> std::optional<LiveResult> {
+            // Wait in short slices with the GIL released, so that Ctrl-C (a pending signal) ends the wait.
+            auto result = std::make_unique<LiveResult>();
+            const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+            while (true) {
+              bool got;
+              {
+                nb::gil_scoped_release release;
+                got = t.next(*result, std::chrono::milliseconds(50));
+              }
+              if (got) return *result;
+              if (PyErr_CheckSignals() != 0) throw nb::python_error();
+              if (t.finished() || std::chrono::steady_clock::now() >= deadline) return std::nullopt;
+            }
+          }, "timeout"_a = 1.0, "The next result in order, or None after `timeout` seconds or at the end.")
+      .def("latest", [](const LiveTracker& t) -> std::optional<LiveResult> {
+            LiveResult r;
+            if (!t.latest(r)) return std::nullopt;
+            return r;
+          }, "The newest result so far (None before the first).")
+      .def_prop_ro("stats", [](const LiveTracker& t) {
+        const LiveStats s = t.stats();
+        nb::dict d;
+        d["frames_in"] = s.frames_in;
+        d["results"] = s.results;
+        d["capture_dropped"] = s.capture_dropped;
+        d["results_dropped"] = s.results_dropped;
+        d["sync"] = sync_stats_dict(s.sync);
+        d["pool_exhausted"] = s.source.pool_exhausted;
+        d["late"] = s.source.late;
+        d["loops"] = s.source.loops;
+        return d;
+      })
+      .def_prop_ro("model_name", [](const LiveTracker& t) { return t.manifest().name; })
+      .def_prop_ro("model_trained", [](const LiveTracker& t) { return t.manifest().trained; });
 }

@@ -23,7 +23,9 @@ struct CropBox {
 /// construction; run() allocates nothing.
 ///
 /// The crop is normalized as the manifest says, then resized to the input size in float with area
-/// averaging when shrinking (no aliasing of sensor noise) and bilinear interpolation otherwise.
+/// averaging when shrinking (no aliasing of sensor noise) and bilinear interpolation otherwise — the
+/// definitions of OpenCV's INTER_AREA and INTER_LINEAR, as separable filters whose taps are worked out
+/// once here (OpenCV's resize allocates its tables on every call).
 class Preprocessor {
  public:
   /// @param crop  the box to take; the whole image when empty. Must lie inside the image.
@@ -47,6 +49,14 @@ class Preprocessor {
   double alpha_;  // x = alpha * p + beta
   double beta_;
   std::vector<float> scaled_;  // the crop, normalized, before resizing
+  std::vector<std::uint8_t> luma_;  // YUYV sources: the crop's Y plane
+  /// One axis of the resampling: output i = Σ weight[k] · input[index[k]], k in [start[i], start[i+1]).
+  struct Taps {
+    std::vector<int> start, index;
+    std::vector<float> weight;
+  };
+  Taps taps_x_, taps_y_;
+  std::vector<float> rows_;  // after the horizontal pass: crop height × output width
 };
 
 }  // namespace hmdtrack

@@ -6,8 +6,8 @@
 
 #include <array>
 #include <cstdint>
-#include <deque>
 #include <optional>
+#include <vector>
 
 #include "hmdtrack/types.hpp"
 
@@ -67,11 +67,31 @@ class Synchronizer {
   std::int64_t tolerance_ns() const { return tolerance_ns_; }
   /// Frames dropped for any reason, per role.
   std::uint64_t dropped(CameraRole role) const;
+  /// The id of the oldest frame of `role` still waiting, if any: every frame of that role pushed
+  /// before it has been emitted in a set or dropped (so its owner may let go of it).
+  std::optional<std::uint64_t> oldest_waiting(CameraRole role) const;
 
  private:
+  /// A fixed ring of max_queue items: push and pop never allocate (the pipeline's hot path).
+  class Ring {
+   public:
+    explicit Ring(std::size_t capacity) : items_(capacity) {}
+    bool empty() const { return size_ == 0; }
+    std::size_t size() const { return size_; }
+    const SyncItem& front() const { return items_[head_]; }
+    void pop_front() { head_ = (head_ + 1) % items_.size(), --size_; }
+    void push_back(const SyncItem& item) { items_[(head_ + size_++) % items_.size()] = item; }
+    void clear() { head_ = size_ = 0; }
+
+   private:
+    std::vector<SyncItem> items_;
+    std::size_t head_ = 0;
+    std::size_t size_ = 0;
+  };
+
   std::int64_t tolerance_ns_;
   std::size_t max_queue_;
-  std::array<std::deque<SyncItem>, 3> queues_;
+  std::array<Ring, 3> queues_;
   std::array<std::optional<Timestamp>, 3> last_;
   SyncStats stats_;
 };

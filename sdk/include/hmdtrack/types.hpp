@@ -27,12 +27,13 @@ std::string_view to_string(CameraRole role);
 /// @brief Inverse of to_string; empty for an unknown name.
 std::optional<CameraRole> role_from_string(std::string_view name);
 
-/// @brief Pixel layout of a camera image.
-enum class PixelFormat : std::uint8_t { gray8 = 0, gray16 = 1 };
+/// @brief Pixel layout of a camera image. GRAY8 and GRAY16 are what IR cameras give (and all a
+/// recording holds); YUYV is what many UVC cameras stream, its Y bytes being the gray image.
+enum class PixelFormat : std::uint8_t { gray8 = 0, gray16 = 1, yuyv = 2 };
 
 std::string_view to_string(PixelFormat format);
 std::optional<PixelFormat> pixel_format_from_string(std::string_view name);
-/// @brief Bytes per pixel.
+/// @brief Bytes per pixel (YUYV: 2, its Y and alternating U/V bytes).
 int bytes_per_pixel(PixelFormat format);
 
 }  // namespace hmdtrack

@@ -1,4 +1,6 @@
 // SPDX-License-Identifier: Apache-2.0
+#include <algorithm>
+#include <cmath>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -6,6 +8,48 @@
 #include "hmdtrack/preprocess.hpp"
 
 namespace hmdtrack {
+
+namespace {
+
+/// Box filter of a shrink by in/out: output i averages the input over [i·s, (i+1)·s), s = in/out,
+/// each input pixel weighted by its overlap (OpenCV's INTER_AREA).
+void area_taps(int in, int out, std::vector<int>& start, std::vector<int>& index, std::vector<float>& weight) {
+  const double scale = static_cast<double>(in) / out;
+  for (int i = 0; i < out; ++i) {
+    start.push_back(static_cast<int>(index.size()));
+    const double a = i * scale, b = (i + 1) * scale;
+    for (int k = static_cast<int>(std::floor(a)); k < std::min(in, static_cast<int>(std::ceil(b))); ++k) {
+      const double overlap = std::min(b, k + 1.0) - std::max(a, static_cast<double>(k));
+      if (overlap > 1e-9) {
+        index.push_back(k);
+        weight.push_back(static_cast<float>(overlap / scale));
+      }
+    }
+  }
+  start.push_back(static_cast<int>(index.size()));
+}
+
+/// Linear interpolation at pixel centres, (i + 0.5)·in/out − 0.5, edges replicated (OpenCV's INTER_LINEAR).
+void linear_taps(int in, int out, std::vector<int>& start, std::vector<int>& index, std::vector<float>& weight) {
+  const double scale = static_cast<double>(in) / out;
+  for (int i = 0; i < out; ++i) {
+    start.push_back(static_cast<int>(index.size()));
+    const double src = (i + 0.5) * scale - 0.5;
+    int x0 = static_cast<int>(std::floor(src));
+    double f = src - x0;
+    if (x0 < 0) x0 = 0, f = 0;
+    if (x0 >= in - 1) x0 = in - 1, f = 0;
+    index.push_back(x0);
+    weight.push_back(static_cast<float>(1 - f));
+    if (f > 0) {
+      index.push_back(x0 + 1);
+      weight.push_back(static_cast<float>(f));
+    }
+  }
+  start.push_back(static_cast<int>(index.size()));
+}
+
+}  // namespace
 
 Preprocessor::Preprocessor(const ModelInput& input, int source_width, int source_height, PixelFormat source_format,
                            std::optional<CropBox> crop)
@@ -27,6 +71,12 @@ Preprocessor::Preprocessor(const ModelInput& input, int source_width, int source
   alpha_ = 1.0 / (p_max * input.normalization.std);
   beta_ = -input.normalization.mean / input.normalization.std;
   scaled_.resize(static_cast<std::size_t>(crop_.width) * static_cast<std::size_t>(crop_.height));
+  if (source_format == PixelFormat::yuyv) luma_.resize(scaled_.size());
+  const bool shrinking = crop_.width >= out_width_ && crop_.height >= out_height_;
+  auto taps = shrinking ? area_taps : linear_taps;
+  taps(crop_.width, out_width_, taps_x_.start, taps_x_.index, taps_x_.weight);
+  taps(crop_.height, out_height_, taps_y_.start, taps_y_.index, taps_y_.weight);
+  rows_.resize(static_cast<std::size_t>(crop_.height) * static_cast<std::size_t>(out_width_));
 }
 
 void Preprocessor::run(const ImageView& source, float* out) {
@@ -35,20 +85,43 @@ void Preprocessor::run(const ImageView& source, float* out) {
                 std::string(to_string(source.format)) + ", this preprocessor was set up for " + std::to_string(source_width_) +
                 "x" + std::to_string(source_height_) + " " + std::string(to_string(source_format_)));
   }
-  const int type = source_format_ == PixelFormat::gray16 ? CV_16UC1 : CV_8UC1;
+  const int type = source_format_ == PixelFormat::gray16 ? CV_16UC1 : source_format_ == PixelFormat::yuyv ? CV_8UC2 : CV_8UC1;
   const cv::Mat src(source.height, source.width, type, const_cast<std::uint8_t*>(source.data), static_cast<std::size_t>(source.stride));
-  const cv::Mat roi = src(cv::Rect(crop_.x, crop_.y, crop_.width, crop_.height));
+  cv::Mat roi = src(cv::Rect(crop_.x, crop_.y, crop_.width, crop_.height));
+  if (source_format_ == PixelFormat::yuyv) {
+    // Y0 U Y1 V: every pixel's first byte is its luma, the gray image the encoder takes.
+    cv::Mat luma(crop_.height, crop_.width, CV_8UC1, luma_.data());
+    cv::extractChannel(roi, luma, 0);
+    roi = luma;
+  }
   cv::Mat tensor(out_height_, out_width_, CV_32FC1, out);
   if (crop_.width == out_width_ && crop_.height == out_height_) {
     roi.convertTo(tensor, CV_32F, alpha_, beta_);
     return;
   }
   // Normalize first, resize in float: no rounding to the source's integer type in between.
-  // Headers over our own buffers: OpenCV writes into them and allocates nothing.
+  // A header over our own buffer: OpenCV writes into it and allocates nothing.
   cv::Mat scaled(crop_.height, crop_.width, CV_32FC1, scaled_.data());
   roi.convertTo(scaled, CV_32F, alpha_, beta_);
-  const bool shrinking = crop_.width >= out_width_ && crop_.height >= out_height_;
-  cv::resize(scaled, tensor, tensor.size(), 0, 0, shrinking ? cv::INTER_AREA : cv::INTER_LINEAR);
+  // Separable resampling, rows then columns.
+  for (int y = 0; y < crop_.height; ++y) {
+    const float* src = scaled_.data() + static_cast<std::size_t>(y) * crop_.width;
+    float* dst = rows_.data() + static_cast<std::size_t>(y) * out_width_;
+    for (int x = 0; x < out_width_; ++x) {
+      float sum = 0.0f;
+      for (int k = taps_x_.start[x]; k < taps_x_.start[x + 1]; ++k) sum += taps_x_.weight[k] * src[taps_x_.index[k]];
+      dst[x] = sum;
+    }
+  }
+  for (int y = 0; y < out_height_; ++y) {
+    float* dst = out + static_cast<std::size_t>(y) * out_width_;
+    std::fill(dst, dst + out_width_, 0.0f);
+    for (int k = taps_y_.start[y]; k < taps_y_.start[y + 1]; ++k) {
+      const float w = taps_y_.weight[k];
+      const float* src = rows_.data() + static_cast<std::size_t>(taps_y_.index[k]) * out_width_;
+      for (int x = 0; x < out_width_; ++x) dst[x] += w * src[x];
+    }
+  }
 }
 
 }  // namespace hmdtrack

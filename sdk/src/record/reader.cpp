@@ -68,7 +68,8 @@ CameraInfo parse_sensor(const fs::path& file, const std::string& name) {
   cam.height = static_cast<int>(res[1]);
   if (f.has("pixel_format")) {
     auto format = pixel_format_from_string(f.string("pixel_format"));
-    if (!format) f.fail("pixel_format", "expected gray8 or gray16");
+    // A recording holds PNG images: gray8 or gray16 (a YUYV camera is recorded as its Y plane).
+    if (!format || *format == PixelFormat::yuyv) f.fail("pixel_format", "expected gray8 or gray16");
     cam.format = *format;
   }
   cam.rate_hz = f.number("rate_hz");

@@ -127,6 +127,9 @@ std::size_t RecordingWriter::add_camera(CameraInfo camera) {
     throw Error("RecordingWriter::add_camera: resolution " + std::to_string(camera.width) + "x" + std::to_string(camera.height) + " is out of range");
   }
   if (!(camera.rate_hz > 0)) throw Error("RecordingWriter::add_camera: rate_hz must be above 0");
+  if (camera.format == PixelFormat::yuyv) {
+    throw Error("RecordingWriter::add_camera: recordings hold gray8 or gray16 images (record a YUYV camera's Y plane)");
+  }
   for (const auto& c : impl_->cameras) {
     if (camera.role != CameraRole::rig && c.info.role == camera.role) throw Error("RecordingWriter::add_camera: role '" + std::string(to_string(camera.role)) + "' is already taken");
   }

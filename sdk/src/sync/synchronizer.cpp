@@ -9,7 +9,7 @@
 namespace hmdtrack {
 
 Synchronizer::Synchronizer(std::int64_t tolerance_ns, std::size_t max_queue)
-    : tolerance_ns_(tolerance_ns), max_queue_(max_queue) {
+    : tolerance_ns_(tolerance_ns), max_queue_(max_queue), queues_{Ring(max_queue), Ring(max_queue), Ring(max_queue)} {
   if (tolerance_ns <= 0) throw Error("Synchronizer: tolerance must be above 0 ns");
   if (max_queue == 0) throw Error("Synchronizer: max_queue must be at least 1");
 }
@@ -79,6 +79,12 @@ void Synchronizer::flush() {
 std::uint64_t Synchronizer::dropped(CameraRole role) const {
   const auto r = static_cast<std::size_t>(role);
   return stats_.unmatched[r] + stats_.out_of_order[r] + stats_.flushed[r];
+}
+
+std::optional<std::uint64_t> Synchronizer::oldest_waiting(CameraRole role) const {
+  const auto& q = queues_[static_cast<std::size_t>(role)];
+  if (q.empty()) return std::nullopt;
+  return q.front().id;
 }
 
 }  // namespace hmdtrack

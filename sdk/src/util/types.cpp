@@ -1,5 +1,6 @@
 // SPDX-License-Identifier: Apache-2.0
 #include "hmdtrack/image.hpp"
+#include "hmdtrack/queue.hpp"
 #include "hmdtrack/types.hpp"
 #include "hmdtrack/version.hpp"
 
@@ -27,6 +28,7 @@ std::string_view to_string(PixelFormat format) {
   switch (format) {
     case PixelFormat::gray8: return "gray8";
     case PixelFormat::gray16: return "gray16";
+    case PixelFormat::yuyv: return "yuyv";
   }
   return "unknown";
 }
@@ -34,10 +36,11 @@ std::string_view to_string(PixelFormat format) {
 std::optional<PixelFormat> pixel_format_from_string(std::string_view name) {
   if (name == "gray8") return PixelFormat::gray8;
   if (name == "gray16") return PixelFormat::gray16;
+  if (name == "yuyv") return PixelFormat::yuyv;
   return std::nullopt;
 }
 
-int bytes_per_pixel(PixelFormat format) { return format == PixelFormat::gray16 ? 2 : 1; }
+int bytes_per_pixel(PixelFormat format) { return format == PixelFormat::gray8 ? 1 : 2; }
 
 void Image::reset(int width, int height, PixelFormat format) {
   width_ = width;
@@ -45,6 +48,15 @@ void Image::reset(int width, int height, PixelFormat format) {
   format_ = format;
   pixels_.resize(static_cast<std::size_t>(width) * static_cast<std::size_t>(height) *
                  static_cast<std::size_t>(bytes_per_pixel(format)));
+}
+
+const char* to_string(DropPolicy policy) {
+  switch (policy) {
+    case DropPolicy::block: return "block";
+    case DropPolicy::drop_oldest: return "drop_oldest";
+    case DropPolicy::keep_latest: return "keep_latest";
+  }
+  return "unknown";
 }
 
 std::string version() { return HMDTRACK_VERSION; }

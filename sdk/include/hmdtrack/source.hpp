@@ -1,0 +1,117 @@
+// SPDX-License-Identifier: Apache-2.0
+/// @file
+/// @brief Capture sources behind one interface: recordings replayed (real-time or deterministic), and
+/// frames an integrator's camera HAL pushes. Replay is just another capture backend (Monado's
+/// euroc_player, librealsense's playback device).
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "hmdtrack/frame.hpp"
+#include "hmdtrack/types.hpp"
+
+namespace hmdtrack {
+
+/// @brief What a source says about one of its cameras.
+struct SourceCamera {
+  CameraRole role = CameraRole::mouth;
+  int width = 0;
+  int height = 0;
+  PixelFormat format = PixelFormat::gray8;
+  double rate_hz = 0.0;
+};
+
+/// @brief Counters of a source.
+struct SourceStats {
+  std::uint64_t delivered = 0;       ///< frames handed to the sink
+  std::uint64_t pool_exhausted = 0;  ///< frames lost because every pool buffer was still in use
+  std::uint64_t late = 0;            ///< real-time replay: frames delivered after their time
+  std::uint64_t loops = 0;           ///< replay: times the recording started over
+};
+
+/// Receives frames, on the source's thread. It should return quickly (queue the frame).
+using FrameSink = std::function<void(FrameRef)>;
+
+/// @brief A producer of camera frames. start() begins delivering to the sink on the source's own
+/// thread(s); stop() returns once no sink call is running or will run.
+class FrameSource {
+ public:
+  virtual ~FrameSource() = default;
+  virtual std::vector<SourceCamera> cameras() const = 0;
+  virtual void start(FrameSink sink) = 0;
+  virtual void stop() = 0;
+  /// A finite source (a replay without loop) has delivered everything.
+  virtual bool finished() const = 0;
+  virtual SourceStats stats() const = 0;
+};
+
+/// @brief How a recording is replayed.
+struct ReplayOptions {
+  /// Real-time: each frame is delivered when its recorded time comes (scaled by `speed`) and stamped
+  /// with the host clock at that moment, like a live camera — a slow consumer loses frames.
+  /// Deterministic (false): every frame, at the consumer's pace (the sink may block): the same run
+  /// gives the same results.
+  bool realtime = false;
+  double speed = 1.0;  ///< real-time only: 2 plays twice as fast
+  bool loop = false;   ///< start over at the end, timestamps continuing
+  std::size_t pool_buffers = 24;
+};
+
+/// @brief Replays the headset cameras of a recording (docs/recording-format.md) in timestamp order.
+/// device_ns is the recorded timestamp (shifted by the loop's length on each loop), what frames are
+/// synchronized on; host_ns is the host clock when the frame was delivered, what latency counts from.
+class ReplaySource : public FrameSource {
+ public:
+  ReplaySource(const std::filesystem::path& recording, const ReplayOptions& options = {});
+  ~ReplaySource() override;
+  std::vector<SourceCamera> cameras() const override;
+  void start(FrameSink sink) override;
+  void stop() override;
+  bool finished() const override;
+  SourceStats stats() const override;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// @brief Frames pushed by the integrator's own camera code (C++ here; Python through the bindings).
+/// push() copies into a pooled buffer (allocation-free); push_lent() takes memory the caller keeps
+/// alive until the release callback runs (zero-copy).
+class PushSource : public FrameSource {
+ public:
+  /// @param cameras  what will be pushed; push() refuses other roles, sizes or formats.
+  explicit PushSource(std::vector<SourceCamera> cameras, std::size_t pool_buffers = 24);
+  ~PushSource() override;
+  std::vector<SourceCamera> cameras() const override;
+  void start(FrameSink sink) override;
+  void stop() override;
+  bool finished() const override { return false; }
+  SourceStats stats() const override;
+
+  /// Copies one frame in and delivers it on the calling thread. host_ns 0 means "now" (CLOCK_MONOTONIC).
+  /// Returns false when it was not delivered: not started, or no free buffer (counted).
+  bool push(CameraRole role, const std::uint8_t* data, int stride, Timestamp device_ns, Timestamp host_ns = 0);
+  /// Delivers memory the caller owns; `release(context)` runs when the pipeline lets go of it.
+  bool push_lent(const Frame& frame, void (*release)(void*), void* context);
+
+ private:
+  const SourceCamera& camera(CameraRole role) const;
+  std::vector<SourceCamera> cameras_;
+  FramePool pool_;
+  FrameSink sink_;
+  std::atomic<bool> running_{false};
+  std::atomic<std::uint64_t> delivered_{0};
+  std::atomic<std::uint64_t> sequence_{0};
+};
+
+/// The host monotonic clock (CLOCK_MONOTONIC, the clock V4L2 timestamps frames with), in ns.
+Timestamp monotonic_now();
+
+}  // namespace hmdtrack

@@ -1,0 +1,89 @@
+// SPDX-License-Identifier: Apache-2.0
+#include <algorithm>
+#include <cstring>
+
+#include "hmdtrack/error.hpp"
+#include "hmdtrack/source.hpp"
+
+namespace hmdtrack {
+
+namespace {
+std::size_t largest(const std::vector<SourceCamera>& cams) {
+  std::size_t bytes = 1;
+  for (const auto& c : cams) bytes = std::max(bytes, static_cast<std::size_t>(c.width) * c.height * bytes_per_pixel(c.format));
+  return bytes;
+}
+}  // namespace
+
+PushSource::PushSource(std::vector<SourceCamera> cameras, std::size_t pool_buffers)
+    : cameras_(std::move(cameras)), pool_(pool_buffers, largest(cameras_)) {
+  for (const auto& c : cameras_) {
+    if (c.width <= 0 || c.height <= 0) throw Error("PushSource: camera " + std::string(to_string(c.role)) + " has no size");
+  }
+}
+
+PushSource::~PushSource() { stop(); }
+
+std::vector<SourceCamera> PushSource::cameras() const { return cameras_; }
+
+void PushSource::start(FrameSink sink) {
+  sink_ = std::move(sink);
+  running_.store(true);
+}
+
+void PushSource::stop() { running_.store(false); }
+
+SourceStats PushSource::stats() const { return {delivered_.load(), pool_.exhausted(), 0, 0}; }
+
+const SourceCamera& PushSource::camera(CameraRole role) const {
+  for (const auto& c : cameras_) {
+    if (c.role == role) return c;
+  }
+  throw Error("PushSource: no camera with role '" + std::string(to_string(role)) + "' was declared");
+}
+
+bool PushSource::push(CameraRole role, const std::uint8_t* data, int stride, Timestamp device_ns, Timestamp host_ns) {
+  const SourceCamera& cam = camera(role);
+  const int row = cam.width * bytes_per_pixel(cam.format);
+  if (data == nullptr || stride < row) {
+    throw Error("PushSource::push: " + std::string(to_string(role)) + ": stride " + std::to_string(stride) +
+                " is less than a row of " + std::to_string(row) + " bytes");
+  }
+  if (!running_.load()) return false;
+  FrameRef frame = pool_.acquire();
+  if (!frame) return false;  // counted by the pool
+  Frame& h = frame.header();
+  h.host_ns = host_ns != 0 ? host_ns : monotonic_now();
+  h.device_ns = device_ns;
+  h.sequence = sequence_.fetch_add(1);
+  h.role = role;
+  h.format = cam.format;
+  h.width = cam.width;
+  h.height = cam.height;
+  h.stride = row;
+  for (int y = 0; y < cam.height; ++y) {
+    std::memcpy(frame.mutable_data() + static_cast<std::size_t>(y) * row, data + static_cast<std::size_t>(y) * stride, row);
+  }
+  sink_(std::move(frame));
+  delivered_.fetch_add(1);
+  return true;
+}
+
+bool PushSource::push_lent(const Frame& frame, void (*release)(void*), void* context) {
+  const SourceCamera& cam = camera(frame.role);
+  if (frame.width != cam.width || frame.height != cam.height || frame.format != cam.format || frame.data == nullptr ||
+      frame.stride < cam.width * bytes_per_pixel(cam.format)) {
+    if (release != nullptr) release(context);
+    throw Error("PushSource::push_lent: " + std::string(to_string(frame.role)) + ": frame is " + std::to_string(frame.width) +
+                "x" + std::to_string(frame.height) + " " + std::string(to_string(frame.format)) + ", declared " +
+                std::to_string(cam.width) + "x" + std::to_string(cam.height) + " " + std::string(to_string(cam.format)));
+  }
+  FrameRef ref = lend_frame(frame, release, context);
+  if (!running_.load()) return false;  // ref's release runs here
+  if (ref.header().host_ns == 0) ref.header().host_ns = monotonic_now();
+  sink_(std::move(ref));
+  delivered_.fetch_add(1);
+  return true;
+}
+
+}  // namespace hmdtrack

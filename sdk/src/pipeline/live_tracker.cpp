@@ -1,0 +1,288 @@
+// SPDX-License-Identifier: Apache-2.0
+#include "hmdtrack/live_tracker.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include "hmdtrack/error.hpp"
+#include "hmdtrack/model_package.hpp"
+
+namespace hmdtrack {
+
+namespace {
+
+std::size_t role_index(CameraRole role) { return static_cast<std::size_t>(role); }
+
+/// Frames the synchronizer is holding, per role, in push order, with their sync ids.
+class Held {
+ public:
+  explicit Held(std::size_t capacity) : frames_(capacity), ids_(capacity) {}
+  void push(std::uint64_t id, FrameRef frame) {
+    const std::size_t i = (head_ + size_) % frames_.size();
+    frames_[i] = std::move(frame);
+    ids_[i] = id;
+    ++size_;
+  }
+  /// Lets go of every frame pushed before `id` (all of them when there is none).
+  void release_before(std::optional<std::uint64_t> id) {
+    while (size_ > 0 && (!id || ids_[head_] != *id)) {
+      frames_[head_].reset();
+      head_ = (head_ + 1) % frames_.size();
+      --size_;
+    }
+  }
+  const FrameRef* find(std::uint64_t id) const {
+    for (std::size_t k = 0; k < size_; ++k) {
+      const std::size_t i = (head_ + k) % frames_.size();
+      if (ids_[i] == id) return &frames_[i];
+    }
+    return nullptr;
+  }
+  std::size_t size() const { return size_; }
+
+ private:
+  std::vector<FrameRef> frames_;
+  std::vector<std::uint64_t> ids_;
+  std::size_t head_ = 0;
+  std::size_t size_ = 0;
+};
+
+double tolerance_rate(const std::vector<SourceCamera>& cams) {
+  double rate = 0;
+  for (const auto& c : cams) rate = std::max(rate, c.rate_hz);
+  if (!(rate > 0)) throw Error("LiveTracker: the source does not say its cameras' frame rate");
+  return rate;
+}
+
+}  // namespace
+
+struct LiveTracker::Impl {
+  std::unique_ptr<FrameSource> source;
+  ModelPackage package;
+  LiveTrackerOptions options;
+  Encoder encoder;
+  Regressor regressor;
+  std::array<std::unique_ptr<Preprocessor>, 3> preprocess;
+  Synchronizer sync;
+  std::array<Held, 3> held;
+  BoundedQueue<FrameRef> capture;
+  BoundedQueue<LiveResult> results;
+  std::function<void(const LiveResult&)> callback;
+  std::vector<std::shared_ptr<ResultSink>> sinks;
+  std::thread pipeline;
+  std::atomic<bool> stopping{false};
+  std::atomic<bool> finished{false};
+  std::atomic<std::uint64_t> frames_in{0};
+  std::exception_ptr failure;
+
+  mutable std::mutex latest_mutex;
+  LiveResult latest;
+  bool has_latest = false;
+  LiveResult work;  // the result being built (pipeline thread only)
+  mutable std::mutex stats_mutex;
+  SyncStats sync_stats;
+  std::uint64_t results_count = 0;
+  std::uint64_t next_id = 0;
+
+  Impl(std::unique_ptr<FrameSource> src, const std::filesystem::path& model, const LiveTrackerOptions& opts)
+      : source(std::move(src)),
+        package(ModelPackage::load(model)),
+        options(opts),
+        encoder(package, opts.encoder),
+        regressor(package),
+        sync(Synchronizer::tolerance_for_rate(tolerance_rate(source->cameras())), opts.sync_queue),
+        held{Held(opts.sync_queue + 1), Held(opts.sync_queue + 1), Held(opts.sync_queue + 1)},
+        capture(opts.capture_queue, opts.capture_policy),
+        results(opts.result_queue, DropPolicy::drop_oldest) {
+    const ModelManifest& m = package.manifest();
+    if (m.y_dim > LiveResult::kMaxCode || m.z_dim > LiveResult::kMaxCode) {
+      throw Error("LiveTracker: the package's y or z has more than " + std::to_string(LiveResult::kMaxCode) + " values");
+    }
+    for (const SourceCamera& c : source->cameras()) {
+      if (c.role == CameraRole::rig) continue;
+      const ModelInput* input = nullptr;
+      for (const auto& in : m.inputs) {
+        if (in.role == c.role) input = &in;
+      }
+      if (input == nullptr) throw Error("LiveTracker: the model has no input for camera role " + std::string(to_string(c.role)));
+      std::optional<CropBox> crop;
+      if (auto it = opts.crops.find(c.role); it != opts.crops.end()) crop = it->second;
+      preprocess[role_index(c.role)] = std::make_unique<Preprocessor>(*input, c.width, c.height, c.format, crop);
+    }
+    for (CameraRole role : kHeadsetRoles) {
+      if (!preprocess[role_index(role)]) throw Error("LiveTracker: the source has no " + std::string(to_string(role)) + " camera");
+    }
+  }
+
+  void run() {
+    try {
+      while (true) {
+        auto frame = capture.pop(std::chrono::milliseconds(5));
+        if (!frame) {
+          if (capture.closed()) break;
+          if (source->finished() && capture.size() == 0) {
+            sync.flush();
+            for (auto& h : held) h.release_before(std::nullopt);
+            break;
+          }
+          continue;
+        }
+        accept(std::move(*frame));
+      }
+    } catch (...) {
+      failure = std::current_exception();
+    }
+    {
+      std::lock_guard<std::mutex> lock(stats_mutex);
+      sync_stats = sync.stats();
+    }
+    finished.store(true);
+    results.close();
+  }
+
+  void accept(FrameRef frame) {
+    frames_in.fetch_add(1, std::memory_order_relaxed);
+    const CameraRole role = frame->role;
+    if (role == CameraRole::rig) return;
+    const std::size_t r = role_index(role);
+    const std::uint64_t id = next_id++;
+    const Timestamp arrived = monotonic_now();
+    if (sync.push(role, {frame->device_ns, id})) {
+      // The synchronizer may have dropped this role's oldest frame to make room.
+      held[r].release_before(sync.oldest_waiting(role));
+      held[r].push(id, std::move(frame));
+    }
+    while (auto set = sync.pop()) process(*set, arrived);
+    for (CameraRole ro : kHeadsetRoles) held[role_index(ro)].release_before(sync.oldest_waiting(ro));
+    std::lock_guard<std::mutex> lock(stats_mutex);
+    sync_stats = sync.stats();
+  }
+
+  void process(const SyncedSet& set, Timestamp arrived) {
+    LiveResult& out = work;
+    const Timestamp t0 = monotonic_now();
+    out.sync_ns = t0 - arrived;
+    for (CameraRole role : kHeadsetRoles) {
+      const std::size_t r = role_index(role);
+      const FrameRef* f = held[r].find(set.items[r].id);
+      if (f == nullptr) throw Error("LiveTracker: internal: a synchronized frame is no longer held");
+      const Frame& fr = **f;
+      preprocess[r]->run({fr.data, fr.width, fr.height, fr.stride, fr.format}, encoder.input(role));
+      out.frame_timestamps[r] = fr.device_ns;
+      out.frame_sequence[r] = fr.sequence;
+      out.skew_ns[r] = set.skew_ns[r];
+      if (role == CameraRole::mouth) out.host_capture_ns = fr.host_ns;
+    }
+    const Timestamp t1 = monotonic_now();
+    encoder.run();
+    const Timestamp t2 = monotonic_now();
+    const int ny = encoder.y_dim();
+    std::copy(encoder.mu(), encoder.mu() + ny, out.y.begin());
+    std::copy(encoder.log_sigma(), encoder.log_sigma() + ny, out.log_sigma.begin());
+    regressor.apply(out.y.data(), out.z.data());
+    const Timestamp t3 = monotonic_now();
+    double var = 0;
+    bool finite = true;
+    for (int i = 0; i < ny; ++i) {
+      const double s = std::exp(static_cast<double>(out.log_sigma[i]));
+      var += s * s;
+      finite = finite && std::isfinite(out.y[i]);
+    }
+    for (int i = 0; i < regressor.z_dim(); ++i) finite = finite && std::isfinite(out.z[i]);
+    out.confidence = static_cast<float>(std::exp(-var / std::max(ny, 1)));
+    out.is_valid = finite && std::isfinite(out.confidence) && out.confidence >= options.min_confidence;
+    out.y_dim = ny;
+    out.z_dim = regressor.z_dim();
+    out.timestamp = set.timestamp;
+    out.preprocess_ns = t1 - t0;
+    out.encode_ns = t2 - t1;
+    out.regress_ns = t3 - t2;
+    out.host_done_ns = monotonic_now();
+    out.latency_ns = out.host_done_ns - out.host_capture_ns;
+    {
+      std::lock_guard<std::mutex> lock(stats_mutex);
+      out.sequence = results_count++;
+    }
+    if (callback) callback(out);
+    for (auto& s : sinks) s->write(out);
+    {
+      std::lock_guard<std::mutex> lock(latest_mutex);
+      latest = out;
+      has_latest = true;
+    }
+    results.push(out);
+  }
+};
+
+LiveTracker::LiveTracker(std::unique_ptr<FrameSource> source, const std::filesystem::path& model,
+                         const LiveTrackerOptions& options) {
+  if (!source) throw Error("LiveTracker: no source");
+  impl_ = std::make_unique<Impl>(std::move(source), model, options);
+}
+
+LiveTracker::~LiveTracker() { stop(); }
+
+void LiveTracker::on_result(std::function<void(const LiveResult&)> callback) { impl_->callback = std::move(callback); }
+void LiveTracker::add_sink(std::shared_ptr<ResultSink> sink) { impl_->sinks.push_back(std::move(sink)); }
+
+void LiveTracker::start() {
+  Impl& d = *impl_;
+  if (d.pipeline.joinable()) throw Error("LiveTracker: already started");
+  d.pipeline = std::thread([&d] { d.run(); });
+  d.source->start([&d](FrameRef frame) { d.capture.push(std::move(frame)); });
+}
+
+void LiveTracker::stop() {
+  Impl& d = *impl_;
+  // Phase one: nothing produces or consumes any more ...
+  d.capture.close();  // a source blocked on a full queue returns
+  d.source->stop();
+  if (d.pipeline.joinable()) d.pipeline.join();
+  d.results.close();
+  // ... phase two (the destructor) frees.
+}
+
+bool LiveTracker::finished() const {
+  if (impl_->failure) std::rethrow_exception(impl_->failure);
+  return impl_->finished.load();
+}
+
+bool LiveTracker::next(LiveResult& out, std::chrono::nanoseconds timeout) {
+  auto r = impl_->results.pop(timeout);
+  if (!r) {
+    if (impl_->failure) std::rethrow_exception(impl_->failure);
+    return false;
+  }
+  out = *r;
+  return true;
+}
+
+bool LiveTracker::latest(LiveResult& out) const {
+  std::lock_guard<std::mutex> lock(impl_->latest_mutex);
+  if (!impl_->has_latest) return false;
+  out = impl_->latest;
+  return true;
+}
+
+LiveStats LiveTracker::stats() const {
+  const Impl& d = *impl_;
+  LiveStats s;
+  s.frames_in = d.frames_in.load();
+  {
+    std::lock_guard<std::mutex> lock(d.stats_mutex);
+    s.results = d.results_count;
+    s.sync = d.sync_stats;
+  }
+  s.capture_dropped = d.capture.dropped();
+  s.results_dropped = d.results.dropped();
+  s.source = d.source->stats();
+  return s;
+}
+
+const ModelManifest& LiveTracker::manifest() const { return impl_->package.manifest(); }
+FrameSource& LiveTracker::source() { return *impl_->source; }
+
+}  // namespace hmdtrack

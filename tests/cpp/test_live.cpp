@@ -1,0 +1,241 @@
+// SPDX-License-Identifier: Apache-2.0
+// The real-time pipeline: frame pool, queues and their drop policies, sources, the threaded tracker
+// against the single-threaded replay tracker, teardown under load, allocations on the hot path.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <new>
+#include <thread>
+
+#include "hmdtrack/error.hpp"
+#include "hmdtrack/frame.hpp"
+#include "hmdtrack/live_tracker.hpp"
+#include "hmdtrack/model_package.hpp"
+#include "hmdtrack/queue.hpp"
+#include "hmdtrack/recording.hpp"
+#include "hmdtrack/source.hpp"
+#include "hmdtrack/tracker.hpp"
+
+namespace fs = std::filesystem;
+using namespace hmdtrack;
+using namespace std::chrono_literals;
+
+// Every operator new of the test binary is counted while `g_counting` is set (all threads).
+static std::atomic<bool> g_counting{false};
+static std::atomic<std::uint64_t> g_allocations{0};
+void* operator new(std::size_t n) {
+  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
+  throw std::bad_alloc();
+}
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+
+namespace {
+
+const fs::path kRecording = fs::path(HMDTRACK_SOURCE_DIR) / "tests" / "fixtures" / "sim-real";
+const fs::path kModel = fs::path(HMDTRACK_SOURCE_DIR) / "models" / "default";
+
+/// Under ThreadSanitizer, ONNX Runtime (not instrumented) runs on the calling thread only.
+LiveTrackerOptions base_options() {
+  LiveTrackerOptions options;
+  if (const char* t = std::getenv("HMDTRACK_TEST_ORT_THREADS")) options.encoder.intra_op_threads = std::atoi(t);
+  return options;
+}
+
+}  // namespace
+
+TEST(FramePool, HandsOutEachBufferOnceAndTakesItBackWithTheLastReference) {
+  FramePool pool(2, 16);
+  FrameRef a = pool.acquire(), b = pool.acquire();
+  ASSERT_TRUE(a && b);
+  EXPECT_NE(a->data, b->data);
+  EXPECT_FALSE(pool.acquire());  // exhausted: never grows
+  EXPECT_EQ(pool.exhausted(), 1u);
+  FrameRef a2 = a;  // a second reference
+  a.reset();
+  EXPECT_EQ(pool.in_use(), 2u);
+  a2.reset();
+  EXPECT_EQ(pool.in_use(), 1u);
+  FrameRef c = pool.acquire();
+  EXPECT_TRUE(c);
+  FrameRef moved = std::move(c);
+  EXPECT_FALSE(c);
+  EXPECT_EQ(pool.in_use(), 2u);
+}
+
+TEST(FramePool, LentMemoryIsReleasedByItsOwner) {
+  int released = 0;
+  {
+    Frame f;
+    f.width = 4;
+    FrameRef r = lend_frame(f, [](void* ctx) { ++*static_cast<int*>(ctx); }, &released);
+    FrameRef copy = r;
+    r.reset();
+    EXPECT_EQ(released, 0);
+  }
+  EXPECT_EQ(released, 1);
+}
+
+TEST(BoundedQueue, DropPoliciesCountWhatTheyDrop) {
+  BoundedQueue<int> oldest(2, DropPolicy::drop_oldest);
+  for (int i = 0; i < 5; ++i) oldest.push(i);
+  EXPECT_EQ(oldest.dropped(), 3u);
+  EXPECT_EQ(*oldest.try_pop(), 3);
+  EXPECT_EQ(*oldest.try_pop(), 4);
+  EXPECT_FALSE(oldest.try_pop());
+
+  BoundedQueue<int> latest(4, DropPolicy::keep_latest);
+  for (int i = 0; i < 3; ++i) latest.push(i);
+  EXPECT_EQ(latest.size(), 1u);
+  EXPECT_EQ(*latest.try_pop(), 2);
+  EXPECT_EQ(latest.dropped(), 2u);
+
+  BoundedQueue<int> block(1, DropPolicy::block);
+  block.push(1);
+  std::thread producer([&] { block.push(2); });  // waits for room
+  std::this_thread::sleep_for(20ms);
+  EXPECT_EQ(*block.pop(1s), 1);
+  producer.join();
+  EXPECT_EQ(*block.pop(1s), 2);
+  EXPECT_EQ(block.dropped(), 0u);
+  block.close();
+  EXPECT_FALSE(block.push(3));
+  EXPECT_FALSE(block.pop(10ms));
+}
+
+TEST(BoundedQueue, CloseWakesABlockedProducer) {
+  BoundedQueue<int> q(1, DropPolicy::block);
+  q.push(1);
+  std::atomic<bool> returned{false};
+  std::thread producer([&] {
+    EXPECT_FALSE(q.push(2));
+    returned = true;
+  });
+  std::this_thread::sleep_for(20ms);
+  EXPECT_FALSE(returned);
+  q.close();
+  producer.join();
+  EXPECT_TRUE(returned);
+}
+
+TEST(LiveTracker, DeterministicReplayGivesTheReplayTrackersResults) {
+  std::vector<TrackResult> expected;
+  {
+    TrackerOptions reference;
+    reference.encoder = base_options().encoder;
+    Tracker replay(kRecording, kModel, reference);
+    TrackResult r;
+    while (replay.next(r)) expected.push_back(r);
+  }
+  LiveTrackerOptions options = base_options();
+  options.capture_policy = DropPolicy::block;  // deterministic: nothing dropped
+  options.sync_queue = 16;                     // as the replay tracker's synchronizer
+  LiveTracker live(std::make_unique<ReplaySource>(kRecording), kModel, options);
+  live.start();
+  std::vector<LiveResult> got;
+  LiveResult r;
+  while (!live.finished() || live.next(r, 0ns)) {
+    if (live.next(r, 50ms)) got.push_back(r);
+  }
+  live.stop();
+  ASSERT_EQ(got.size(), expected.size());
+  for (std::size_t i = 0; i < got.size(); ++i) {
+    EXPECT_EQ(got[i].sequence, i);
+    EXPECT_EQ(got[i].timestamp, expected[i].timestamp);
+    EXPECT_EQ(got[i].z_dim, 256);
+    for (int k = 0; k < 256; ++k) ASSERT_NEAR(got[i].z[k], expected[i].z[k], 1e-6) << i << " " << k;
+    EXPECT_GT(got[i].confidence, 0.0f);
+    EXPECT_LE(got[i].confidence, 1.0f);
+    EXPECT_GE(got[i].latency_ns, got[i].encode_ns);
+  }
+  const LiveStats s = live.stats();
+  EXPECT_EQ(s.frames_in, 172u);
+  EXPECT_EQ(s.capture_dropped, 0u);
+  EXPECT_EQ(s.sync.unmatched, (std::array<std::uint64_t, 3>{5, 5, 6}));
+}
+
+TEST(LiveTracker, PushedFramesAndNoAllocationPerFrame) {
+  RecordingReader rec(kRecording);
+  std::vector<SourceCamera> cams;
+  std::array<Image, 3> images;
+  for (CameraRole role : kHeadsetRoles) {
+    const auto& c = rec.cameras()[rec.camera_for_role(role)];
+    cams.push_back({role, c.width, c.height, c.format, c.rate_hz});
+    rec.read_image(rec.camera_for_role(role), 0, images[static_cast<std::size_t>(role)]);
+  }
+  auto source = std::make_unique<PushSource>(cams);
+  PushSource* push = source.get();
+  LiveTrackerOptions options = base_options();
+  options.capture_policy = DropPolicy::block;
+  // ONNX Runtime on the calling thread: its thread pool's own allocations vary with timing.
+  options.encoder.intra_op_threads = 1;
+  LiveTracker live(std::move(source), kModel, options);
+  std::atomic<int> callbacks{0};
+  live.on_result([&](const LiveResult&) { ++callbacks; });
+  live.start();
+  auto push_set = [&](int k) {
+    const Timestamp t = 1'000'000'000 + static_cast<Timestamp>(k) * 11'111'111;
+    for (CameraRole role : kHeadsetRoles) {
+      const Image& im = images[static_cast<std::size_t>(role)];
+      ASSERT_TRUE(push->push(role, im.data(), static_cast<int>(im.stride()), t));
+    }
+  };
+  LiveResult r;
+  for (int k = 0; k < 20; ++k) {  // warm-up: ONNX Runtime's first runs, first results
+    push_set(k);
+    ASSERT_TRUE(live.next(r, 5s));
+  }
+  g_allocations = 0;
+  g_counting = true;
+  for (int k = 20; k < 60; ++k) {
+    push_set(k);
+    ASSERT_TRUE(live.next(r, 5s));
+  }
+  g_counting = false;
+  const std::uint64_t pipeline = g_allocations.load();
+  // ONNX Runtime's own Run() allocates (its execution frame), whatever the caller does: measured on
+  // the bare encoder, the same number per run must be all the pipeline allocates.
+  ModelPackage package = ModelPackage::load(kModel);
+  Encoder bare(package, options.encoder);
+  for (int k = 0; k < 5; ++k) bare.run();
+  g_allocations = 0;
+  g_counting = true;
+  for (int k = 0; k < 40; ++k) bare.run();
+  g_counting = false;
+  const std::uint64_t ort = g_allocations.load();
+  EXPECT_EQ(pipeline, ort) << "operator new calls while 40 headset frames went through: " << pipeline
+                           << ", of which ONNX Runtime's 40 runs account for " << ort;
+  EXPECT_EQ(r.sequence, 59u);
+  EXPECT_EQ(callbacks.load(), 60);
+  LiveResult newest;
+  ASSERT_TRUE(live.latest(newest));
+  EXPECT_EQ(newest.sequence, 59u);
+  live.stop();
+}
+
+TEST(LiveTracker, StartsAndStopsUnderLoadWithoutHangingOrLeaking) {
+  for (int i = 0; i < 100; ++i) {
+    ReplayOptions replay;
+    replay.realtime = true;
+    replay.speed = 4.0;
+    replay.loop = true;
+    LiveTracker live(std::make_unique<ReplaySource>(kRecording, replay), kModel, base_options());
+    live.start();
+    std::this_thread::sleep_for(std::chrono::microseconds(200 * (i % 10)));
+    live.stop();  // must return with frames in flight, mid-inference or mid-sleep
+  }
+}
+
+TEST(PushSource, RefusesWhatWasNotDeclared) {
+  PushSource push({{CameraRole::mouth, 4, 4, PixelFormat::gray8, 90.0}});
+  std::uint8_t pixels[16] = {};
+  EXPECT_FALSE(push.push(CameraRole::mouth, pixels, 4, 1));  // not started
+  push.start([](FrameRef) {});
+  EXPECT_THROW(push.push(CameraRole::eye_left, pixels, 4, 1), Error);
+  EXPECT_THROW(push.push(CameraRole::mouth, pixels, 2, 1), Error);  // stride shorter than a row
+  EXPECT_TRUE(push.push(CameraRole::mouth, pixels, 4, 1));
+}

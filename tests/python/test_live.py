@@ -1,0 +1,111 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The real-time tracker from Python: deterministic replay against the replay tracker, real-time
+replay's accounting of every frame, the CSV sink, and OSC received by python-osc (an independent
+implementation of the protocol)."""
+
+from __future__ import annotations
+
+import socket
+import threading
+
+import hmdtrack
+import numpy as np
+import pytest
+
+
+def _drain(tracker):
+    out = []
+    while True:
+        r = tracker.next(2.0)
+        if r is None:
+            return out
+        out.append(r)
+
+
+def test_deterministic_live_replay_equals_the_replay_tracker(real_recording, default_model):
+    expected = list(hmdtrack.Tracker(str(real_recording), str(default_model)))
+    live = hmdtrack.LiveTracker.replay(str(real_recording), str(default_model))
+    live.start()
+    got = _drain(live)
+    live.stop()
+    assert [r.timestamp for r in got] == [r.timestamp for r in expected]
+    np.testing.assert_allclose(np.stack([r.z for r in got]), np.stack([r.z for r in expected]), atol=1e-6)
+    assert [r.sequence for r in got] == list(range(len(got)))
+    assert all(0 < r.confidence <= 1 and r.is_valid for r in got)
+    # z is a view into the result, kept alive by it.
+    z = got[0].z
+    del got
+    assert np.isfinite(z).all() and z.shape == (256,)
+
+
+def test_realtime_replay_accounts_for_every_frame(real_recording, default_model):
+    live = hmdtrack.LiveTracker.replay(str(real_recording), str(default_model), realtime=True, speed=2.0)
+    live.start()
+    got = _drain(live)
+    live.stop()
+    s = live.stats
+    assert s["frames_in"] == 172  # every recorded headset frame was delivered
+    sync = s["sync"]
+    # Every frame that reached the synchronizer is in a set, or counted as unmatched or left over.
+    for role in range(3):
+        assert sync["pushed"][role] == sync["sets"] + sync["unmatched"][role] + sync["flushed"][role]
+    assert sum(sync["pushed"]) + s["capture_dropped"] + sum(sync["out_of_order"]) == 172
+    assert len(got) == s["results"] == sync["sets"]
+    assert all(r.latency_ns > 0 for r in got)
+
+
+def test_csv_sink_writes_the_ground_truth_table_format(tmp_path, real_recording, default_model):
+    path = tmp_path / "z.csv"
+    live = hmdtrack.LiveTracker.replay(str(real_recording), str(default_model), csv=str(path))
+    live.start()
+    got = _drain(live)
+    live.stop()
+    del live  # closes the file
+    lines = path.read_text().splitlines()
+    assert lines[0] == "#timestamp [ns]," + ",".join(f"z{i}" for i in range(256))
+    assert len(lines) == 1 + len(got)
+    first = lines[1].split(",")
+    assert int(first[0]) == got[0].timestamp
+    np.testing.assert_allclose([float(v) for v in first[1:]], got[0].z, rtol=1e-7)
+
+
+def test_osc_round_trip_through_python_osc(real_recording, default_model):
+    dispatcher_mod = pytest.importorskip("pythonosc.dispatcher")
+    from pythonosc import osc_server
+
+    received = {"z": [], "status": []}
+    dispatcher = dispatcher_mod.Dispatcher()
+    dispatcher.map("/hmdtrack/z", lambda _addr, *args: received["z"].append(args))
+    dispatcher.map("/hmdtrack/status", lambda _addr, *args: received["status"].append(args))
+    server = osc_server.ThreadingOSCUDPServer(("127.0.0.1", 0), dispatcher)
+    # A socket buffer large enough for the whole burst of a deterministic replay.
+    server.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+    port = server.server_address[1]
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        live = hmdtrack.LiveTracker.replay(str(real_recording), str(default_model), osc=("127.0.0.1", port))
+        live.start()
+        got = _drain(live)
+        live.stop()
+        deadline = threading.Event()
+        for _ in range(100):
+            if len(received["z"]) >= len(got) and len(received["status"]) >= len(got):
+                break
+            deadline.wait(0.05)
+    finally:
+        server.shutdown()
+    assert len(received["z"]) == len(got) and len(received["status"]) == len(got)
+    by_time = {args[0]: args[1:] for args in received["z"]}
+    for r in got:
+        np.testing.assert_array_equal(np.array(by_time[r.timestamp], np.float32), r.z)  # float32, exact
+    t, confidence, valid, latency_ms = received["status"][0]
+    assert t == got[0].timestamp and confidence == pytest.approx(got[0].confidence) and valid == 1
+    assert latency_ms == pytest.approx(got[0].latency_ns / 1e6, rel=1e-5)
+
+
+def test_osc_refuses_a_bad_destination(real_recording, default_model):
+    with pytest.raises(hmdtrack.Error, match="port"):
+        hmdtrack.LiveTracker.replay(str(real_recording), str(default_model), osc=("127.0.0.1", 70000))
+    with pytest.raises(hmdtrack.Error, match="resolve"):
+        hmdtrack.LiveTracker.replay(str(real_recording), str(default_model), osc=("no-such-host.invalid", 9000))
