@@ -7,6 +7,7 @@ add_library(hmdtrack STATIC
   src/record/reader.cpp
   src/record/writer.cpp
   src/sync/synchronizer.cpp
+  src/calibration/headset_calibration.cpp
   src/capture/frame.cpp
   src/capture/replay_source.cpp
   src/capture/push_source.cpp

@@ -2,6 +2,7 @@
 // Crops, resizes and normalization against values worked out by hand.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <vector>
 
 #include "hmdtrack/error.hpp"
@@ -117,4 +118,39 @@ TEST(Preprocess, ImageOfAnotherSizeIsRefused) {
   Image img = image(2, 2, {1, 2, 3, 4});
   std::vector<float> out(4);
   EXPECT_THROW(p.run(img.view(), out.data()), Error);
+}
+
+TEST(Preprocess, RotatedAndFlippedCrops) {
+  // A 3x2 crop (x 1..3, y 1..2) of the 4x4 image, at input size, turned: values by hand.
+  Image img = image(4, 4, kPixels);
+  auto run = [&](int w, int h, int rotation, Flip flip) {
+    CropBox box{1, 1, 3, 2, rotation, flip};
+    Preprocessor p(input(w, h, 0.0, 1.0 / 255.0), 4, 4, PixelFormat::gray8, box);  // x = p in 0..255
+    std::vector<float> out(static_cast<std::size_t>(w * h));
+    p.run(img.view(), out.data());
+    std::vector<int> v;
+    for (float f : out) v.push_back(static_cast<int>(std::lround(f)));
+    return v;
+  };
+  // The crop:  50  60  70
+  //            90 100 110
+  EXPECT_EQ(run(3, 2, 0, Flip::none), (std::vector<int>{50, 60, 70, 90, 100, 110}));
+  EXPECT_EQ(run(3, 2, 0, Flip::horizontal), (std::vector<int>{70, 60, 50, 110, 100, 90}));
+  EXPECT_EQ(run(3, 2, 0, Flip::vertical), (std::vector<int>{90, 100, 110, 50, 60, 70}));
+  EXPECT_EQ(run(3, 2, 180, Flip::none), (std::vector<int>{110, 100, 90, 70, 60, 50}));
+  // A quarter turn counter-clockwise: 2 wide, 3 high; the crop's right column becomes the top row.
+  EXPECT_EQ(run(2, 3, 90, Flip::none), (std::vector<int>{70, 110, 60, 100, 50, 90}));
+  EXPECT_EQ(run(2, 3, 270, Flip::none), (std::vector<int>{90, 50, 100, 60, 110, 70}));
+  EXPECT_EQ(run(2, 3, 90, Flip::horizontal), (std::vector<int>{110, 70, 100, 60, 90, 50}));
+  EXPECT_THROW(Preprocessor(input(3, 2), 4, 4, PixelFormat::gray8, CropBox{1, 1, 3, 2, 45, Flip::none}), Error);
+}
+
+TEST(Preprocess, YuyvTakesTheLumaBytes) {
+  // 2x1 YUYV: Y0 U Y1 V.
+  const std::uint8_t yuyv[4] = {51, 200, 102, 10};
+  Preprocessor p(input(2, 1, 0.0, 1.0 / 255.0), 2, 1, PixelFormat::yuyv);
+  std::vector<float> out(2);
+  p.run({yuyv, 2, 1, 4, PixelFormat::yuyv}, out.data());
+  EXPECT_NEAR(out[0], 51, 1e-4);
+  EXPECT_NEAR(out[1], 102, 1e-4);
 }

@@ -44,12 +44,14 @@ def test_realtime_replay_accounts_for_every_frame(real_recording, default_model)
     got = _drain(live)
     live.stop()
     s = live.stats
-    assert s["frames_in"] == 172  # every recorded headset frame was delivered
+    assert s["delivered"] + s["pool_exhausted"] == 172  # every recorded headset frame left the source
+    # ... and went into the pipeline or was dropped by the capture queue (the pipeline fell behind) ...
+    assert s["frames_in"] + s["capture_dropped"] == s["delivered"]
     sync = s["sync"]
-    # Every frame that reached the synchronizer is in a set, or counted as unmatched or left over.
+    assert sum(sync["pushed"]) + sum(sync["out_of_order"]) == s["frames_in"]
+    # ... and every frame that reached the synchronizer is in a set, or counted unmatched or left over.
     for role in range(3):
         assert sync["pushed"][role] == sync["sets"] + sync["unmatched"][role] + sync["flushed"][role]
-    assert sum(sync["pushed"]) + s["capture_dropped"] + sum(sync["out_of_order"]) == 172
     assert len(got) == s["results"] == sync["sets"]
     assert all(r.latency_ns > 0 for r in got)
 
@@ -109,3 +111,36 @@ def test_osc_refuses_a_bad_destination(real_recording, default_model):
         hmdtrack.LiveTracker.replay(str(real_recording), str(default_model), osc=("127.0.0.1", 70000))
     with pytest.raises(hmdtrack.Error, match="resolve"):
         hmdtrack.LiveTracker.replay(str(real_recording), str(default_model), osc=("no-such-host.invalid", 9000))
+
+
+def test_the_sdk_reads_the_calibration_tools_file_and_crops_with_it(tmp_path, real_recording, default_model):
+    pytest.importorskip("scipy")
+    from hmdtrack_calibration.geometry import CameraModel
+    from hmdtrack_calibration.headset_file import (Crop, HeadsetCalibration, HeadsetCamera,
+                                                   write_headset_calibration)
+
+    reader = hmdtrack.RecordingReader(str(real_recording))
+    boxes = {"mouth": Crop(8, 10, 64, 64), "eye_left": Crop(0, 0, 96, 96, 90.0, "horizontal"),
+             "eye_right": Crop(20, 16, 60, 60, 0.0, "vertical")}
+    cams = {}
+    for c in reader.cameras:
+        model = CameraModel.from_intrinsics(c.width, c.height, c.intrinsics, c.distortion)
+        cams[c.role] = HeadsetCamera(c.role, model, np.array(c.T_BS).reshape(4, 4), boxes[c.role])
+    path = tmp_path / "headset.yaml"
+    write_headset_calibration(path, HeadsetCalibration(cams, np.eye(4), "sim-0", "board"))
+    cal = hmdtrack.HeadsetCalibration.load(str(path))
+    assert cal.crops == {"mouth": (8, 10, 64, 64, 0, "none"), "eye_left": (0, 0, 96, 96, 90, "horizontal"),
+                         "eye_right": (20, 16, 60, 60, 0, "vertical")}
+    np.testing.assert_allclose(cal.T_head_cam["mouth"], reader.cameras[0].T_BS)
+    with_file = list(hmdtrack.Tracker(str(real_recording), str(default_model), calibration=str(path)))
+    plain = list(hmdtrack.Tracker(str(real_recording), str(default_model)))
+    assert not np.allclose(with_file[0].z, plain[0].z)  # the crops change what the encoder sees
+    live = hmdtrack.LiveTracker.replay(str(real_recording), str(default_model), calibration=str(path))
+    live.start()
+    got = _drain(live)
+    live.stop()
+    np.testing.assert_allclose(np.stack([r.z for r in got]), np.stack([r.z for r in with_file]), atol=1e-6)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(path.read_text().replace("x: 8", "x: 90", 1))
+    with pytest.raises(hmdtrack.Error, match="crop"):
+        hmdtrack.Tracker(str(real_recording), str(default_model), calibration=str(bad))

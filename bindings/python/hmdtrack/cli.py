@@ -23,7 +23,8 @@ def _run(args: argparse.Namespace) -> int:
         osc = (host or "127.0.0.1", int(port))
     tracker = LiveTracker.replay(str(args.recording), str(args.model), realtime=args.realtime, speed=args.speed,
                                  loop=args.loop, intra_op_threads=args.threads, int8=args.int8, osc=osc,
-                                 csv=None if args.out is None else str(args.out))
+                                 csv=None if args.out is None else str(args.out),
+                                 calibration=None if args.calibration is None else str(args.calibration))
     if not tracker.model_trained:
         print(f"note: model '{tracker.model_name}' is an untrained model (random weights): z is not meaningful yet",
               file=sys.stderr)
@@ -168,6 +169,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--loop", action="store_true", help="start the recording over at its end (Ctrl-C stops)")
     run.add_argument("--osc", metavar="HOST:PORT", help="send z and status as OSC messages over UDP (docs/tracker.md)")
     run.add_argument("--int8", action="store_true", help="run the package's int8 encoder")
+    run.add_argument("--calibration", type=Path,
+                     help="headset calibration file: each camera's crop box (docs/calibration.md)")
     run.add_argument("--quiet", action="store_true", help="no per-frame rows on stdout")
     run.set_defaults(func=_run)
 

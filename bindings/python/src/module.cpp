@@ -331,14 +331,19 @@ NB_MODULE(_core, m) {
 
   nb::class_<Tracker>(m, "Tracker", "Deterministic replay of a recording through sync, preprocessing, encoder and regressor.")
       .def("__init__", [](Tracker* self, const std::filesystem::path& recording, const std::filesystem::path& model,
-                          int threads, bool int8, const std::map<std::string, std::array<int, 4>>& crops) {
+                          int threads, bool int8, const std::map<std::string, std::array<int, 4>>& crops,
+                          std::optional<std::filesystem::path> calibration) {
             TrackerOptions options;
             options.encoder = {threads, int8};
             options.crops = crops_arg(crops);
+            if (calibration) {
+              if (!crops.empty()) throw Error("give crops or a calibration file, not both");
+              options.crops = HeadsetCalibration::load(*calibration).crops();
+            }
             nb::gil_scoped_release release;
             new (self) Tracker(recording, model, options);
           }, "recording"_a, "model"_a, "intra_op_threads"_a = 0, "int8"_a = false,
-          "crops"_a = std::map<std::string, std::array<int, 4>>{})
+          "crops"_a = std::map<std::string, std::array<int, 4>>{}, "calibration"_a = nb::none())
       .def("__iter__", [](nb::handle self) { return self; })
       .def("__next__", [](Tracker& t) {
             auto result = std::make_unique<TrackResult>();
@@ -362,6 +367,27 @@ NB_MODULE(_core, m) {
       })
       .def_prop_ro("model_name", [](const Tracker& t) { return t.manifest().name; })
       .def_prop_ro("model_trained", [](const Tracker& t) { return t.manifest().trained; });
+
+  nb::class_<HeadsetCalibration>(m, "HeadsetCalibration", "A headset calibration file as the SDK reads it (docs/calibration.md).")
+      .def_static("load", &HeadsetCalibration::load, "path"_a)
+      .def_ro("headset_id", &HeadsetCalibration::headset_id)
+      .def_ro("method", &HeadsetCalibration::method)
+      .def_prop_ro("crops", [](const HeadsetCalibration& c) {
+        nb::dict d;
+        static const char* flips[] = {"none", "horizontal", "vertical", "both"};
+        for (const auto& [role, box] : c.crops()) {
+          d[std::string(to_string(role)).c_str()] = nb::make_tuple(box.x, box.y, box.width, box.height, box.rotation_deg,
+                                                                   flips[static_cast<int>(box.flip)]);
+        }
+        return d;
+      }, "role -> (x, y, width, height, rotation_deg, flip)")
+      .def_prop_ro("T_head_cam", [](const HeadsetCalibration& c) {
+        nb::dict d;
+        for (const auto& [role, cam] : c.cameras) {
+          d[std::string(to_string(role)).c_str()] = std::vector<double>(cam.T_head_cam.begin(), cam.T_head_cam.end());
+        }
+        return d;
+      }, "role -> 16 numbers, 4x4 row-major");
 
   // ---- the real-time tracker ---------------------------------------------------------------------
   nb::class_<LiveResult>(m, "LiveResult", "One z of the real-time tracker (OpenXR-like: sample time, validity, confidence).")
@@ -399,7 +425,8 @@ NB_MODULE(_core, m) {
       .def_static("replay", [](const std::filesystem::path& recording, const std::filesystem::path& model, bool realtime,
                                double speed, bool loop, int threads, bool int8,
                                const std::map<std::string, std::array<int, 4>>& crops,
-                               std::optional<std::pair<std::string, int>> osc, std::optional<std::filesystem::path> csv) {
+                               std::optional<std::pair<std::string, int>> osc, std::optional<std::filesystem::path> csv,
+                               std::optional<std::filesystem::path> calibration) {
             ReplayOptions replay;
             replay.realtime = realtime;
             replay.speed = speed;
@@ -407,6 +434,10 @@ NB_MODULE(_core, m) {
             LiveTrackerOptions options;
             options.encoder = {threads, int8};
             options.crops = crops_arg(crops);
+            if (calibration) {
+              if (!crops.empty()) throw Error("give crops or a calibration file, not both");
+              options.crops = HeadsetCalibration::load(*calibration).crops();
+            }
             // Deterministic replay never drops: the queue holds the source back instead.
             options.capture_policy = realtime ? DropPolicy::drop_oldest : DropPolicy::block;
             if (!realtime) options.sync_queue = 16;
@@ -420,7 +451,7 @@ NB_MODULE(_core, m) {
             return t.release();
           }, "recording"_a, "model"_a, "realtime"_a = false, "speed"_a = 1.0, "loop"_a = false,
           "intra_op_threads"_a = 0, "int8"_a = false, "crops"_a = std::map<std::string, std::array<int, 4>>{},
-          "osc"_a = nb::none(), "csv"_a = nb::none(), nb::rv_policy::take_ownership,
+          "osc"_a = nb::none(), "csv"_a = nb::none(), "calibration"_a = nb::none(), nb::rv_policy::take_ownership,
           "A tracker replaying a recording: realtime (paced, may drop like a live camera) or deterministic.")
       .def("start", &LiveTracker::start, nb::call_guard<nb::gil_scoped_release>())
       .def("stop", &LiveTracker::stop, nb::call_guard<nb::gil_scoped_release>())
@@ -453,6 +484,7 @@ NB_MODULE(_core, m) {
         d["capture_dropped"] = s.capture_dropped;
         d["results_dropped"] = s.results_dropped;
         d["sync"] = sync_stats_dict(s.sync);
+        d["delivered"] = s.source.delivered;
         d["pool_exhausted"] = s.source.pool_exhausted;
         d["late"] = s.source.late;
         d["loops"] = s.source.loops;

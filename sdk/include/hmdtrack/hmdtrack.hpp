@@ -6,6 +6,7 @@
 #include "hmdtrack/encoder.hpp"
 #include "hmdtrack/error.hpp"
 #include "hmdtrack/frame.hpp"
+#include "hmdtrack/headset_calibration.hpp"
 #include "hmdtrack/headset_frames.hpp"
 #include "hmdtrack/image.hpp"
 #include "hmdtrack/live_tracker.hpp"

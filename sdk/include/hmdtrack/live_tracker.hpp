@@ -52,7 +52,7 @@ struct LiveResult {
 
 /// @brief Where every frame that did not become part of a result went.
 struct LiveStats {
-  std::uint64_t frames_in = 0;       ///< frames the source delivered
+  std::uint64_t frames_in = 0;       ///< frames the pipeline took from the capture queue
   std::uint64_t results = 0;
   std::uint64_t capture_dropped = 0; ///< dropped by the capture queue's policy (the pipeline fell behind)
   std::uint64_t results_dropped = 0; ///< results no poller took before the result queue overflowed

@@ -11,12 +11,19 @@
 
 namespace hmdtrack {
 
-/// @brief A rectangle in source pixels.
+/// @brief Mirroring of a crop, applied after its rotation.
+enum class Flip : std::uint8_t { none = 0, horizontal = 1, vertical = 2, both = 3 };
+
+/// @brief A rectangle in source pixels, and how it is turned to become the encoder's input: rotated
+/// counter-clockwise by a multiple of 90°, then mirrored (a camera mounted sideways or seen through a
+/// mirror; the headset calibration file's `crop`).
 struct CropBox {
   int x = 0;
   int y = 0;
   int width = 0;
   int height = 0;
+  int rotation_deg = 0;  ///< 0, 90, 180 or 270
+  Flip flip = Flip::none;
 };
 
 /// @brief Prepares one camera's images for one encoder input. All buffers are sized at
@@ -56,6 +63,10 @@ class Preprocessor {
     std::vector<float> weight;
   };
   Taps taps_x_, taps_y_;
+  int resized_width_ = 0, resized_height_ = 0;  // the crop resized, before its rotation
+  std::vector<float> resized_;                  // only for a rotated or flipped crop
+  std::vector<int> permutation_;                // input pixel i = resized_[permutation_[i]]
+  void permute(float* out) const;
   std::vector<float> rows_;  // after the horizontal pass: crop height × output width
 };
 

@@ -65,6 +65,10 @@ Preprocessor::Preprocessor(const ModelInput& input, int source_width, int source
                 std::to_string(crop_.y) + ", w=" + std::to_string(crop_.width) + ", h=" + std::to_string(crop_.height) +
                 ") is not inside the " + std::to_string(source_width) + "x" + std::to_string(source_height) + " image");
   }
+  if (crop_.rotation_deg != 0 && crop_.rotation_deg != 90 && crop_.rotation_deg != 180 && crop_.rotation_deg != 270) {
+    throw Error("crop box of " + std::string(to_string(input.role)) + ": rotation " + std::to_string(crop_.rotation_deg) +
+                "° is not supported (0, 90, 180 or 270)");
+  }
   if (input.width <= 0 || input.height <= 0) throw Error("encoder input '" + input.name + "' has no size");
   if (!(input.normalization.std > 0)) throw Error("encoder input '" + input.name + "': normalization std must be above 0");
   const double p_max = source_format == PixelFormat::gray16 ? 65535.0 : 255.0;
@@ -72,11 +76,33 @@ Preprocessor::Preprocessor(const ModelInput& input, int source_width, int source
   beta_ = -input.normalization.mean / input.normalization.std;
   scaled_.resize(static_cast<std::size_t>(crop_.width) * static_cast<std::size_t>(crop_.height));
   if (source_format == PixelFormat::yuyv) luma_.resize(scaled_.size());
-  const bool shrinking = crop_.width >= out_width_ && crop_.height >= out_height_;
+  // A quarter turn swaps the sides: the crop is resized to (height × width) of the input, then turned.
+  const bool quarter = crop_.rotation_deg == 90 || crop_.rotation_deg == 270;
+  resized_width_ = quarter ? out_height_ : out_width_;
+  resized_height_ = quarter ? out_width_ : out_height_;
+  const bool shrinking = crop_.width >= resized_width_ && crop_.height >= resized_height_;
   auto taps = shrinking ? area_taps : linear_taps;
-  taps(crop_.width, out_width_, taps_x_.start, taps_x_.index, taps_x_.weight);
-  taps(crop_.height, out_height_, taps_y_.start, taps_y_.index, taps_y_.weight);
-  rows_.resize(static_cast<std::size_t>(crop_.height) * static_cast<std::size_t>(out_width_));
+  taps(crop_.width, resized_width_, taps_x_.start, taps_x_.index, taps_x_.weight);
+  taps(crop_.height, resized_height_, taps_y_.start, taps_y_.index, taps_y_.weight);
+  rows_.resize(static_cast<std::size_t>(crop_.height) * static_cast<std::size_t>(resized_width_));
+  if (crop_.rotation_deg != 0 || crop_.flip != Flip::none) {
+    // Where each input pixel comes from in the resized crop: flip, then undo the rotation.
+    const int W = out_width_, H = out_height_, rw = resized_width_, rh = resized_height_;
+    resized_.resize(static_cast<std::size_t>(rw) * static_cast<std::size_t>(rh));
+    permutation_.resize(static_cast<std::size_t>(W) * static_cast<std::size_t>(H));
+    const bool fx = crop_.flip == Flip::horizontal || crop_.flip == Flip::both;
+    const bool fy = crop_.flip == Flip::vertical || crop_.flip == Flip::both;
+    for (int y = 0; y < H; ++y) {
+      for (int x = 0; x < W; ++x) {
+        const int u = fx ? W - 1 - x : x, v = fy ? H - 1 - y : y;  // in the rotated (unflipped) image
+        int sx = u, sy = v;                                         // in the resized crop (counter-clockwise turns)
+        if (crop_.rotation_deg == 90) sx = rw - 1 - v, sy = u;
+        if (crop_.rotation_deg == 180) sx = rw - 1 - u, sy = rh - 1 - v;
+        if (crop_.rotation_deg == 270) sx = v, sy = rh - 1 - u;
+        permutation_[static_cast<std::size_t>(y) * W + x] = sy * rw + sx;
+      }
+    }
+  }
 }
 
 void Preprocessor::run(const ImageView& source, float* out) {
@@ -94,9 +120,12 @@ void Preprocessor::run(const ImageView& source, float* out) {
     cv::extractChannel(roi, luma, 0);
     roi = luma;
   }
-  cv::Mat tensor(out_height_, out_width_, CV_32FC1, out);
-  if (crop_.width == out_width_ && crop_.height == out_height_) {
+  const bool turned = !permutation_.empty();
+  float* resized = turned ? resized_.data() : out;
+  if (crop_.width == resized_width_ && crop_.height == resized_height_) {
+    cv::Mat tensor(resized_height_, resized_width_, CV_32FC1, resized);
     roi.convertTo(tensor, CV_32F, alpha_, beta_);
+    if (turned) permute(out);
     return;
   }
   // Normalize first, resize in float: no rounding to the source's integer type in between.
@@ -106,22 +135,27 @@ void Preprocessor::run(const ImageView& source, float* out) {
   // Separable resampling, rows then columns.
   for (int y = 0; y < crop_.height; ++y) {
     const float* src = scaled_.data() + static_cast<std::size_t>(y) * crop_.width;
-    float* dst = rows_.data() + static_cast<std::size_t>(y) * out_width_;
-    for (int x = 0; x < out_width_; ++x) {
+    float* dst = rows_.data() + static_cast<std::size_t>(y) * resized_width_;
+    for (int x = 0; x < resized_width_; ++x) {
       float sum = 0.0f;
       for (int k = taps_x_.start[x]; k < taps_x_.start[x + 1]; ++k) sum += taps_x_.weight[k] * src[taps_x_.index[k]];
       dst[x] = sum;
     }
   }
-  for (int y = 0; y < out_height_; ++y) {
-    float* dst = out + static_cast<std::size_t>(y) * out_width_;
-    std::fill(dst, dst + out_width_, 0.0f);
+  for (int y = 0; y < resized_height_; ++y) {
+    float* dst = resized + static_cast<std::size_t>(y) * resized_width_;
+    std::fill(dst, dst + resized_width_, 0.0f);
     for (int k = taps_y_.start[y]; k < taps_y_.start[y + 1]; ++k) {
       const float w = taps_y_.weight[k];
-      const float* src = rows_.data() + static_cast<std::size_t>(taps_y_.index[k]) * out_width_;
-      for (int x = 0; x < out_width_; ++x) dst[x] += w * src[x];
+      const float* src = rows_.data() + static_cast<std::size_t>(taps_y_.index[k]) * resized_width_;
+      for (int x = 0; x < resized_width_; ++x) dst[x] += w * src[x];
     }
   }
+  if (turned) permute(out);
+}
+
+void Preprocessor::permute(float* out) const {
+  for (std::size_t i = 0; i < permutation_.size(); ++i) out[i] = resized_[static_cast<std::size_t>(permutation_[i])];
 }
 
 }  // namespace hmdtrack
