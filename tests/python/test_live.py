@@ -116,8 +116,7 @@ def test_osc_refuses_a_bad_destination(real_recording, default_model):
 def test_the_sdk_reads_the_calibration_tools_file_and_crops_with_it(tmp_path, real_recording, default_model):
     pytest.importorskip("scipy")
     from hmdtrack_calibration.geometry import CameraModel
-    from hmdtrack_calibration.headset_file import (Crop, HeadsetCalibration, HeadsetCamera,
-                                                   write_headset_calibration)
+    from hmdtrack_calibration.headset_file import Crop, HeadsetCalibration, HeadsetCamera, write_headset_calibration
 
     reader = hmdtrack.RecordingReader(str(real_recording))
     boxes = {"mouth": Crop(8, 10, 64, 64), "eye_left": Crop(0, 0, 96, 96, 90.0, "horizontal"),
