@@ -117,6 +117,17 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench(args: argparse.Namespace) -> int:
+    from .bench import bench_main
+
+    for what, path in (("--model", args.model), ("--recording", args.recording)):
+        if not Path(path).exists():
+            print(f"hmdtrack bench: {what} {path} does not exist (the defaults are the repository's bundled "
+                  f"model and recording; run from its root or name them)", file=sys.stderr)
+            return 2
+    return bench_main(args)
+
+
 def _translate(args: argparse.Namespace) -> int:
     try:
         from hmdtrack_models.translate import translate
@@ -223,6 +234,17 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--int8", action="store_true", help="also score the int8 encoder of packages that have one")
     ev.add_argument("--json", action="store_true", help="one JSON object on stdout")
     ev.set_defaults(func=_eval)
+
+    be = sub.add_parser("bench", help="rate, latency, overhead vs bare ONNX Runtime and a Python peer; paper-size "
+                                      "encoder (docs/performance.md)")
+    be.add_argument("--model", type=Path, default=Path("models/default"))
+    be.add_argument("--recording", type=Path, default=Path("tests/fixtures/sim-real"))
+    be.add_argument("--threads", type=int, default=0, help="ONNX Runtime intra-op threads (0: one per CPU)")
+    be.add_argument("--seconds", type=float, default=4.0, help="measuring time per figure")
+    be.add_argument("--speed", type=float, default=1.0, help="real-time replay speed factor")
+    be.add_argument("--no-paper-size", action="store_true", help="skip the paper-size encoder (needs PyTorch)")
+    be.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    be.set_defaults(func=_bench)
 
     tl = sub.add_parser("translate", help="decode headset frames as the other modality (paper Fig. 11)")
     tl.add_argument("--model", type=Path, required=True, help="a training checkpoint (checkpoint.pt)")

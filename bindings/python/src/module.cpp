@@ -426,8 +426,9 @@ NB_MODULE(_core, m) {
                                double speed, bool loop, int threads, bool int8,
                                const std::map<std::string, std::array<int, 4>>& crops,
                                std::optional<std::pair<std::string, int>> osc, std::optional<std::filesystem::path> csv,
-                               std::optional<std::filesystem::path> calibration) {
+                               std::optional<std::filesystem::path> calibration, bool preload) {
             ReplayOptions replay;
+            replay.preload = preload;
             replay.realtime = realtime;
             replay.speed = speed;
             replay.loop = loop;
@@ -451,7 +452,8 @@ NB_MODULE(_core, m) {
             return t.release();
           }, "recording"_a, "model"_a, "realtime"_a = false, "speed"_a = 1.0, "loop"_a = false,
           "intra_op_threads"_a = 0, "int8"_a = false, "crops"_a = std::map<std::string, std::array<int, 4>>{},
-          "osc"_a = nb::none(), "csv"_a = nb::none(), "calibration"_a = nb::none(), nb::rv_policy::take_ownership,
+          "osc"_a = nb::none(), "csv"_a = nb::none(), "calibration"_a = nb::none(), "preload"_a = false,
+          nb::rv_policy::take_ownership,
           "A tracker replaying a recording: realtime (paced, may drop like a live camera) or deterministic.")
       .def("start", &LiveTracker::start, nb::call_guard<nb::gil_scoped_release>())
       .def("stop", &LiveTracker::stop, nb::call_guard<nb::gil_scoped_release>())

@@ -60,6 +60,9 @@ struct ReplayOptions {
   bool realtime = false;
   double speed = 1.0;  ///< real-time only: 2 plays twice as fast
   bool loop = false;   ///< start over at the end, timestamps continuing
+  /// Decode every frame once, up front, and deliver from memory: what is measured is then the
+  /// pipeline, not PNG decoding (benchmarks).
+  bool preload = false;
   std::size_t pool_buffers = 24;
 };
 

@@ -43,6 +43,7 @@ struct ReplaySource::Impl {
   Timestamp loop_length = 0;         // added to the timestamps on each loop
   FramePool pool;
   std::vector<Image> decoded;        // one per camera, reused
+  std::vector<Image> preloaded;      // with options.preload: every entry of `order`, decoded
   std::thread thread;
   std::atomic<bool> stop{false};
   std::atomic<bool> done{false};
@@ -64,6 +65,10 @@ struct ReplaySource::Impl {
     const auto period = static_cast<Timestamp>(1e9 / rate);
     loop_length = order.back().timestamp - order.front().timestamp + period;
     decoded.resize(reader.cameras().size());
+    if (options.preload) {
+      preloaded.resize(order.size());
+      for (std::size_t i = 0; i < order.size(); ++i) reader.read_image(order[i].camera, order[i].index, preloaded[i]);
+    }
   }
 
   static std::size_t max_frame_bytes(const RecordingReader& r) {
@@ -81,10 +86,15 @@ struct ReplaySource::Impl {
       std::vector<std::uint64_t> sequence(reader.cameras().size(), 0);
       for (std::uint64_t loop = 0; !stop.load(); ++loop) {
         const Timestamp shift = static_cast<Timestamp>(loop) * loop_length;
-        for (const Entry& e : order) {
-          if (stop.load()) return;
+        for (std::size_t n = 0; n < order.size(); ++n) {
+          const Entry& e = order[n];
+          if (stop.load()) break;
           const CameraInfo& cam = reader.cameras()[e.camera];
-          reader.read_image(e.camera, e.index, decoded[e.camera]);
+          const Image* image = options.preload ? &preloaded[n] : nullptr;
+          if (image == nullptr) {
+            reader.read_image(e.camera, e.index, decoded[e.camera]);
+            image = &decoded[e.camera];
+          }
           const Timestamp recorded = e.timestamp + shift;
           if (options.realtime) {
             const auto due = start_host + static_cast<Timestamp>(static_cast<double>(recorded - start_rec) / options.speed);
@@ -110,7 +120,7 @@ struct ReplaySource::Impl {
           h.width = cam.width;
           h.height = cam.height;
           h.stride = cam.width * bytes_per_pixel(cam.format);
-          std::memcpy(frame.mutable_data(), decoded[e.camera].data(), decoded[e.camera].size_bytes());
+          std::memcpy(frame.mutable_data(), image->data(), image->size_bytes());
           sink(std::move(frame));
           delivered.fetch_add(1);
         }

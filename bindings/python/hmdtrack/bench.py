@@ -1,0 +1,190 @@
+# SPDX-License-Identifier: Apache-2.0
+"""`hmdtrack bench`: rate, latency and overhead of the real-time tracker, against bare ONNX Runtime and
+against a pure-Python peer pipeline on the same model and frames, and the same for the paper-size
+encoder (docs/performance.md). Figures, not tests: run it on a quiet machine and read them together."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ._core import Encoder, LiveTracker, ModelPackage, RecordingReader, Tracker
+
+ROLES = ("mouth", "eye_left", "eye_right")
+
+
+def encoder_gflop(onnx_path: str) -> float:
+    """Multiply-adds ×2 of the encoder's convolutions and matrix products for one headset frame, from
+    the ONNX graph with inferred shapes."""
+    import onnx
+    from onnx import numpy_helper, shape_inference
+
+    model = shape_inference.infer_shapes(onnx.load(onnx_path))
+    shapes = {}
+    for vi in [*model.graph.value_info, *model.graph.output, *model.graph.input]:
+        dims = [d.dim_value if d.dim_value > 0 else 1 for d in vi.type.tensor_type.shape.dim]
+        shapes[vi.name] = dims
+    weights = {t.name: numpy_helper.to_array(t).shape for t in model.graph.initializer}
+    flop = 0
+    for node in model.graph.node:
+        if node.op_type in ("Conv", "ConvTranspose"):
+            w = weights.get(node.input[1])
+            out = shapes.get(node.output[0])
+            if w is None or out is None:
+                continue
+            # w: [C_out, C_in/groups, kh, kw]; out: [N, C_out, H, W]
+            flop += 2 * int(np.prod(out[1:])) * int(np.prod(w[1:]))
+        elif node.op_type in ("Gemm", "MatMul"):
+            w = weights.get(node.input[1])
+            if w is not None:
+                flop += 2 * int(np.prod(w))
+    return flop / 1e9
+
+
+def _ort_only(package: ModelPackage, threads: int, int8: bool, seconds: float) -> list[float]:
+    """Bare ONNX Runtime through the core's encoder (inputs pre-bound): ms per run."""
+    enc = Encoder(package, intra_op_threads=threads, int8=int8)
+    shapes = {i["role"]: (i["height"], i["width"]) for i in package.inputs}
+    x = {r: np.random.default_rng(0).random(shapes[r], dtype=np.float32) for r in ROLES}
+    for _ in range(5):
+        enc.run(x["mouth"], x["eye_left"], x["eye_right"])
+    times = []
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end or len(times) < 20:
+        t0 = time.perf_counter()
+        enc.run(x["mouth"], x["eye_left"], x["eye_right"])
+        times.append((time.perf_counter() - t0) * 1e3)
+    return times
+
+
+def _deterministic(recording: str, model: str, threads: int, int8: bool, seconds: float) -> float:
+    """Headset frames per second of the whole pipeline, frames decoded up front, never dropping."""
+    live = LiveTracker.replay(recording, model, loop=True, preload=True, intra_op_threads=threads, int8=int8)
+    live.start()
+    for _ in range(10):
+        live.next(5.0)
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        if live.next(5.0) is not None:
+            n += 1
+    elapsed = time.perf_counter() - t0
+    live.stop()
+    return n / elapsed
+
+
+def _realtime(recording: str, model: str, threads: int, int8: bool, seconds: float, speed: float) -> dict:
+    live = LiveTracker.replay(recording, model, realtime=True, speed=speed, loop=True, preload=True,
+                              intra_op_threads=threads, int8=int8)
+    live.start()
+    latencies, n, t0 = [], 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        r = live.next(1.0)
+        if r is not None:
+            n += 1
+            latencies.append(r.latency_ns / 1e6)
+    elapsed = time.perf_counter() - t0
+    live.stop()
+    s = live.stats
+    lat = np.array(latencies[len(latencies) // 10:] or [np.nan])  # past the first tenth: warm
+    return {"realtime_rate_hz": n / elapsed, "realtime_drops": s["capture_dropped"] + s["pool_exhausted"],
+            "realtime_late_frames": s["late"], "latency_ms_p50": float(np.percentile(lat, 50)),
+            "latency_ms_p99": float(np.percentile(lat, 99))}
+
+
+def _python_peer(recording: str, model: str, threads: int, seconds: float) -> float:
+    """A Babble-style pure-Python pipeline on the same frames and model: OpenCV crop and resize,
+    onnxruntime-python with the same thread count, numpy z = A y + b. Headset frames per second."""
+    import cv2
+    import onnxruntime as ort
+
+    package = ModelPackage.load(model)
+    reader = RecordingReader(recording)
+    sets = [r.frame_index for r in Tracker(recording, model)]
+    cams = [reader.camera_for_role(r) for r in ROLES]
+    images = [[reader.read_image(c, int(s[k])) for k, c in enumerate(cams)] for s in sets]
+    inputs = {i["role"]: i for i in package.inputs}
+    opts = ort.SessionOptions()
+    if threads:
+        opts.intra_op_num_threads = threads
+    session = ort.InferenceSession(str(package.encoder_path()), opts, providers=["CPUExecutionProvider"])
+    A = np.load(Path(model) / "regressor_A.npy")
+    b = np.load(Path(model) / "regressor_b.npy")
+
+    def step(frames):
+        feed = {}
+        for role, img in zip(ROLES, frames):
+            spec = inputs[role]
+            x = img.astype(np.float32) / (65535.0 if img.dtype == np.uint16 else 255.0)
+            x = (x - spec["mean"]) / spec["std"]
+            shrink = x.shape[1] >= spec["width"] and x.shape[0] >= spec["height"]
+            x = cv2.resize(x, (spec["width"], spec["height"]),
+                           interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+            feed[spec["name"]] = x[None, None]
+        mu = session.run(["mu_y"], feed)[0][0]
+        return A @ mu + b
+
+    for frames in images[:10]:
+        step(frames)
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        step(images[n % len(images)])
+        n += 1
+    return n / (time.perf_counter() - t0)
+
+
+def _block(recording: str, model: str, threads: int, int8: bool, seconds: float, speed: float,
+           peer: bool) -> dict:
+    package = ModelPackage.load(model)
+    ort_ms = _ort_only(package, threads, int8, seconds)
+    fps = _deterministic(recording, model, threads, int8, seconds)
+    gflop = encoder_gflop(str(package.encoder_path()))  # the float graph: the int8 one does the same work
+    p50 = float(np.percentile(ort_ms, 50))
+    out = {"model": model, "encoder": "int8" if int8 else "float", "intra_op_threads": threads,
+           "fps_deterministic": fps, "ort_only_ms_p50": p50, "ort_only_ms_mean": float(np.mean(ort_ms)),
+           "overhead_ratio": (1000.0 / fps) / float(np.mean(ort_ms)),
+           "gflop_per_frame": gflop, "achieved_gflops": gflop / (p50 / 1e3)}
+    out.update(_realtime(recording, model, threads, int8, seconds, speed))
+    if peer:
+        peer_fps = _python_peer(recording, model, threads, seconds)
+        out["python_peer_fps"] = peer_fps
+        out["speedup_vs_python_peer"] = fps / peer_fps
+    return out
+
+
+def paper_size_package(folder: Path, calibration_recording: str) -> Path:
+    """The paper's encoder (3 × 256², base width 64, kernel 4) with random weights, float and int8."""
+    from hmdtrack_models.export import untrained, write_package
+
+    encoder, A, b = untrained(0, 256, 64, 4)
+    return write_package(folder / "paper-size", encoder, A, b, name="paper-size", trained=False,
+                         description="UNTRAINED paper-size encoder for timing (3 x 256^2 inputs, base width 64)",
+                         int8_calibration=Path(calibration_recording))
+
+
+def bench_main(args) -> int:
+    threads = args.threads or (os.cpu_count() or 1)
+    report = {"machine": {"cpus": os.cpu_count()}, "seconds_per_figure": args.seconds}
+    report.update(_block(str(args.recording), str(args.model), threads, False, args.seconds, args.speed, True))
+    if not args.no_paper_size:
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                print("bench: exporting and quantizing the paper-size encoder (random weights) ...", file=sys.stderr)
+                pkg = str(paper_size_package(Path(tmp), str(args.recording)))
+                report["paper_size"] = {
+                    "float": _block(str(args.recording), pkg, threads, False, args.seconds, args.speed, False),
+                    "int8": _block(str(args.recording), pkg, threads, True, args.seconds, args.speed, False),
+                }
+        except ImportError as e:
+            report["paper_size"] = {"error": f"needs PyTorch and onnx to make the encoder ({e})"}
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(json.dumps(report, indent=2))
+    return 0
+

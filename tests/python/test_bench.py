@@ -1,0 +1,39 @@
+# SPDX-License-Identifier: Apache-2.0
+"""`hmdtrack bench`: its FLOP count against the architecture worked out by hand, and the JSON it prints
+(the figures themselves are measurements, quoted in docs/performance.md, not asserted)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("onnx")
+
+from hmdtrack.bench import encoder_gflop  # noqa: E402
+
+
+def test_flop_count_of_the_default_encoder(default_model):
+    # 64×64 inputs, kernel 3, widths 16,16,32,32,64,64,128,128; sides 32,16,8,4,2,1,1,1; three branches,
+    # then two 384→256 heads. FLOP = 2 · multiply-adds.
+    sides = [32, 16, 8, 4, 2, 1, 1, 1]
+    outs = [16, 16, 32, 32, 64, 64, 128, 128]
+    ins = [1, *outs[:-1]]
+    conv = sum(2 * o * s * s * i * 9 for o, s, i in zip(outs, sides, ins))
+    heads = 2 * (2 * 384 * 256)
+    assert encoder_gflop(str(default_model / "encoder.onnx")) == pytest.approx((3 * conv + heads) / 1e9, rel=1e-9)
+
+
+def test_bench_prints_one_json_object(real_recording, default_model):
+    p = subprocess.run([sys.executable, "-m", "hmdtrack", "bench", "--json", "--seconds", "0.3", "--no-paper-size",
+                        "--model", str(default_model), "--recording", str(real_recording)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    report = json.loads(p.stdout)
+    for key in ("fps_deterministic", "ort_only_ms_p50", "overhead_ratio", "realtime_rate_hz", "realtime_drops",
+                "latency_ms_p50", "latency_ms_p99", "python_peer_fps", "speedup_vs_python_peer", "gflop_per_frame",
+                "achieved_gflops"):
+        assert key in report, key
+    assert report["fps_deterministic"] > 0 and report["latency_ms_p99"] >= report["latency_ms_p50"] > 0
