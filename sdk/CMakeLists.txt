@@ -11,6 +11,7 @@ add_library(hmdtrack STATIC
   src/capture/frame.cpp
   src/capture/replay_source.cpp
   src/capture/push_source.cpp
+  src/capture/v4l2_source.cpp
   src/image/preprocess.cpp
   src/infer/npy.cpp
   src/infer/model_package.cpp

@@ -9,6 +9,7 @@ add_executable(hmdtrack_tests
   test_tracker.cpp
   test_live.cpp
   test_headset_calibration.cpp
+  test_v4l2.cpp
 )
 target_include_directories(hmdtrack_tests PRIVATE ${PROJECT_SOURCE_DIR}/sdk/src)
 target_link_libraries(hmdtrack_tests PRIVATE hmdtrack hmdtrack::opencv yaml-cpp GTest::gtest_main)

@@ -9,7 +9,7 @@ import sys
 import hmdtrack
 import numpy as np
 import reference
-from conftest import copy_tree
+from conftest import DEFAULT_MODEL, copy_tree
 
 
 def hmdtrack_cli(*args: str) -> subprocess.CompletedProcess:
@@ -91,3 +91,11 @@ def test_missing_arguments_is_a_usage_error():
     p = hmdtrack_cli("run", "--recording", "x")
     assert p.returncode == 2
     assert "--model" in p.stderr
+
+
+def test_run_with_a_v4l2_camera_that_is_not_there():
+    p = subprocess.run([sys.executable, "-m", "hmdtrack", "run", "--v4l2", "mouth=/dev/hmdtrack-absent0",
+                        "eye_left=/dev/hmdtrack-absent1", "eye_right=/dev/hmdtrack-absent2", "--model",
+                        str(DEFAULT_MODEL)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 1
+    assert "/dev/hmdtrack-absent0: no such camera" in p.stderr

@@ -21,10 +21,31 @@ def _run(args: argparse.Namespace) -> int:
             print(f"hmdtrack run: --osc expects HOST:PORT, got {args.osc!r}", file=sys.stderr)
             return 2
         osc = (host or "127.0.0.1", int(port))
-    tracker = LiveTracker.replay(str(args.recording), str(args.model), realtime=args.realtime, speed=args.speed,
-                                 loop=args.loop, intra_op_threads=args.threads, int8=args.int8, osc=osc,
-                                 csv=None if args.out is None else str(args.out),
-                                 calibration=None if args.calibration is None else str(args.calibration))
+    common = {"intra_op_threads": args.threads, "int8": args.int8, "osc": osc,
+              "csv": None if args.out is None else str(args.out),
+              "calibration": None if args.calibration is None else str(args.calibration)}
+    if (args.recording is None) == (not args.v4l2):
+        print("hmdtrack run: give --recording DIR or --v4l2 ROLE=DEVICE ...", file=sys.stderr)
+        return 2
+    if args.v4l2:
+        try:
+            width, height = (int(v) for v in args.v4l2_size.lower().split("x"))
+        except ValueError:
+            print(f"hmdtrack run: --v4l2-size must be WIDTHxHEIGHT, got {args.v4l2_size!r}", file=sys.stderr)
+            return 2
+        cameras = []
+        for item in args.v4l2:
+            role, sep, device = item.partition("=")
+            if not sep:
+                print(f"hmdtrack run: --v4l2 expects ROLE=DEVICE, got {item!r}", file=sys.stderr)
+                return 2
+            cameras.append({"device": device, "role": role, "width": str(width), "height": str(height),
+                            "format": args.v4l2_format, "rate_hz": str(args.v4l2_fps)})
+        tracker = LiveTracker.v4l2(cameras, str(args.model), **common)
+        args.realtime = True
+    else:
+        tracker = LiveTracker.replay(str(args.recording), str(args.model), realtime=args.realtime, speed=args.speed,
+                                     loop=args.loop, **common)
     if not tracker.model_trained:
         print(f"note: model '{tracker.model_name}' is an untrained model (random weights): z is not meaningful yet",
               file=sys.stderr)
@@ -169,7 +190,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command")
 
     run = sub.add_parser("run", help="track a recording: one z per headset frame")
-    run.add_argument("--recording", type=Path, required=True, help="recording folder (docs/recording-format.md)")
+    run.add_argument("--recording", type=Path, help="recording folder (docs/recording-format.md)")
+    run.add_argument("--v4l2", nargs="+", metavar="ROLE=DEVICE",
+                     help="live V4L2 cameras instead, e.g. mouth=/dev/video0 eye_left=/dev/video2 eye_right=/dev/video4")
+    run.add_argument("--v4l2-size", default="400x400", help="V4L2 capture size WIDTHxHEIGHT")
+    run.add_argument("--v4l2-format", default="gray8", choices=("gray8", "gray16", "yuyv"))
+    run.add_argument("--v4l2-fps", type=float, default=90.0)
     run.add_argument("--model", type=Path, required=True, help="model package folder (docs/model-package.md)")
     run.add_argument("--out", type=Path, help="write '#timestamp [ns],z0..' rows to this CSV file")
     run.add_argument("--threads", type=int, default=0, help="ONNX Runtime intra-op threads (0: its default)")

@@ -36,7 +36,7 @@ CameraRole headset_role_arg(const std::string& name) {
 
 PixelFormat format_arg(const std::string& name) {
   auto format = pixel_format_from_string(name);
-  if (!format) throw Error("unknown pixel format '" + name + "' (expected gray8 or gray16)");
+  if (!format) throw Error("unknown pixel format '" + name + "' (expected gray8, gray16 or yuyv)");
   return *format;
 }
 
@@ -455,6 +455,41 @@ NB_MODULE(_core, m) {
           "osc"_a = nb::none(), "csv"_a = nb::none(), "calibration"_a = nb::none(), "preload"_a = false,
           nb::rv_policy::take_ownership,
           "A tracker replaying a recording: realtime (paced, may drop like a live camera) or deterministic.")
+      .def_static("v4l2", [](const std::vector<std::map<std::string, std::string>>& cameras, const std::filesystem::path& model,
+                             int threads, bool int8, std::optional<std::pair<std::string, int>> osc,
+                             std::optional<std::filesystem::path> csv, std::optional<std::filesystem::path> calibration) {
+            std::vector<V4l2Camera> cams;
+            for (const auto& c : cameras) {
+              V4l2Camera v;
+              auto field = [&](const char* k) -> const std::string& {
+                auto it = c.find(k);
+                if (it == c.end()) throw Error(std::string("v4l2 camera: missing '") + k + "'");
+                return it->second;
+              };
+              v.device = field("device");
+              v.role = headset_role_arg(field("role"));
+              v.width = std::stoi(field("width"));
+              v.height = std::stoi(field("height"));
+              v.format = c.count("format") ? format_arg(c.at("format")) : PixelFormat::gray8;
+              v.rate_hz = c.count("rate_hz") ? std::stod(c.at("rate_hz")) : 90.0;
+              if (c.count("exposure")) v.exposure = std::stoi(c.at("exposure"));
+              cams.push_back(v);
+            }
+            LiveTrackerOptions options;
+            options.encoder = {threads, int8};
+            if (calibration) options.crops = HeadsetCalibration::load(*calibration).crops();
+            std::unique_ptr<LiveTracker> t;
+            {
+              nb::gil_scoped_release release;
+              t = std::make_unique<LiveTracker>(std::make_unique<V4l2Source>(cams), model, options);
+              if (osc) t->add_sink(std::make_shared<OscSender>(osc->first, osc->second));
+              if (csv) t->add_sink(std::make_shared<CsvSink>(*csv));
+            }
+            return t.release();
+          }, "cameras"_a, "model"_a, "intra_op_threads"_a = 0, "int8"_a = false, "osc"_a = nb::none(),
+          "csv"_a = nb::none(), "calibration"_a = nb::none(), nb::rv_policy::take_ownership,
+          "A live tracker on V4L2 cameras: cameras = [{'device': '/dev/video0', 'role': 'mouth', 'width': '400', "
+          "'height': '400', 'format': 'gray8', 'rate_hz': '90', 'exposure': '40'}, ...].")
       .def("start", &LiveTracker::start, nb::call_guard<nb::gil_scoped_release>())
       .def("stop", &LiveTracker::stop, nb::call_guard<nb::gil_scoped_release>())
       .def_prop_ro("finished", &LiveTracker::finished)

@@ -18,4 +18,5 @@
 #include "hmdtrack/sync.hpp"
 #include "hmdtrack/tracker.hpp"
 #include "hmdtrack/types.hpp"
+#include "hmdtrack/v4l2_source.hpp"
 #include "hmdtrack/version.hpp"

@@ -1,0 +1,215 @@
+// SPDX-License-Identifier: Apache-2.0
+// The V4L2 source at its system-call boundary: a fake device stands in for a camera (format
+// negotiation, controls, mmap buffers, capture timestamps, re-queueing), and the real one gives a
+// clear error for a device that is not there.
+#include <gtest/gtest.h>
+
+#include <linux/videodev2.h>
+
+#include <atomic>
+#include <cerrno>
+#include <chrono>
+#include <cstring>
+#include <deque>
+#include <map>
+#include <mutex>
+#include <thread>
+
+#include "hmdtrack/error.hpp"
+#include "hmdtrack/v4l2_source.hpp"
+
+using namespace hmdtrack;
+using namespace std::chrono_literals;
+
+namespace {
+
+/// One fake camera per path: fills a queued buffer with its frame number on every poll.
+class FakeV4l2 : public V4l2Device {
+ public:
+  std::uint32_t offered_format = V4L2_PIX_FMT_GREY;  // what S_FMT answers with
+  std::map<std::uint32_t, std::int32_t> controls;
+  std::uint32_t rate_denominator = 0;
+  int streamons = 0, streamoffs = 0;
+
+  int open(const std::string& path) override {
+    if (path == "/dev/busy") return errno = EBUSY, -1;
+    if (path != "/dev/video0") return errno = ENOENT, -1;
+    return 3;
+  }
+  int close(int) override { return 0; }
+  void* mmap(std::size_t length, int, off_t offset) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto& mem = memory_[offset];
+    mem.assign(length, 0);
+    return mem.data();
+  }
+  int munmap(void*, std::size_t) override { return 0; }
+  int poll(int, int) override {
+    std::this_thread::sleep_for(1ms);
+    std::lock_guard<std::mutex> lock(mutex_);
+    return queued_.empty() ? 0 : 1;
+  }
+  int ioctl(int, unsigned long request, void* arg) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    switch (request) {
+      case VIDIOC_QUERYCAP: {
+        auto* cap = static_cast<v4l2_capability*>(arg);
+        std::memset(cap, 0, sizeof(*cap));
+        std::strcpy(reinterpret_cast<char*>(cap->card), "fake IR camera");
+        cap->capabilities = V4L2_CAP_VIDEO_CAPTURE | V4L2_CAP_STREAMING;
+        return 0;
+      }
+      case VIDIOC_S_FMT: {
+        auto* f = static_cast<v4l2_format*>(arg);
+        f->fmt.pix.pixelformat = offered_format;
+        f->fmt.pix.bytesperline = f->fmt.pix.width + 8;  // padded rows
+        width_ = f->fmt.pix.width;
+        height_ = f->fmt.pix.height;
+        stride_ = f->fmt.pix.bytesperline;
+        return 0;
+      }
+      case VIDIOC_S_PARM:
+        rate_denominator = static_cast<v4l2_streamparm*>(arg)->parm.capture.timeperframe.denominator;
+        return 0;
+      case VIDIOC_S_CTRL: {
+        auto* c = static_cast<v4l2_control*>(arg);
+        controls[c->id] = c->value;
+        return 0;
+      }
+      case VIDIOC_REQBUFS:
+        count_ = static_cast<v4l2_requestbuffers*>(arg)->count;
+        return 0;
+      case VIDIOC_QUERYBUF: {
+        auto* b = static_cast<v4l2_buffer*>(arg);
+        b->length = stride_ * height_;
+        b->m.offset = b->index * 4096 * 16;
+        return 0;
+      }
+      case VIDIOC_QBUF:
+        if (!streaming_ && streamons > 0) return errno = EINVAL, -1;
+        queued_.push_back(static_cast<v4l2_buffer*>(arg)->index);
+        return 0;
+      case VIDIOC_DQBUF: {
+        if (queued_.empty()) return errno = EAGAIN, -1;
+        auto* b = static_cast<v4l2_buffer*>(arg);
+        b->index = queued_.front();
+        queued_.pop_front();
+        auto& mem = memory_[static_cast<off_t>(b->index) * 4096 * 16];
+        std::memset(mem.data(), static_cast<int>(frame_ & 0xff), mem.size());
+        b->sequence = frame_;
+        b->bytesused = stride_ * height_;
+        b->flags = V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC;
+        const long long t_us = 5'000'000 + static_cast<long long>(frame_) * 11'111;
+        b->timestamp.tv_sec = t_us / 1'000'000;
+        b->timestamp.tv_usec = t_us % 1'000'000;
+        ++frame_;
+        return 0;
+      }
+      case VIDIOC_STREAMON:
+        ++streamons;
+        streaming_ = true;
+        return 0;
+      case VIDIOC_STREAMOFF:
+        ++streamoffs;
+        streaming_ = false;
+        queued_.clear();
+        return 0;
+      default:
+        return errno = ENOTTY, -1;
+    }
+  }
+  std::size_t queued() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return queued_.size();
+  }
+
+ private:
+  std::mutex mutex_;
+  std::map<off_t, std::vector<std::uint8_t>> memory_;
+  std::deque<std::uint32_t> queued_;
+  std::uint32_t width_ = 0, height_ = 0, stride_ = 0, count_ = 0, frame_ = 0;
+  bool streaming_ = false;
+};
+
+V4l2Camera camera(const std::string& device) {
+  V4l2Camera c;
+  c.device = device;
+  c.width = 64;
+  c.height = 48;
+  c.rate_hz = 90;
+  c.exposure = 40;
+  return c;
+}
+
+}  // namespace
+
+TEST(V4l2, ClearErrorsForAbsentBusyAndRefusedCameras) {
+  auto fake = std::make_shared<FakeV4l2>();
+  try {
+    V4l2Source({camera("/dev/video9")}, fake);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("/dev/video9: no such camera"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(
+      {
+        try {
+          V4l2Source({camera("/dev/busy")}, fake);
+        } catch (const Error& e) {
+          EXPECT_NE(std::string(e.what()).find("busy"), std::string::npos);
+          throw;
+        }
+      },
+      Error);
+  fake->offered_format = V4L2_PIX_FMT_YUYV;
+  try {
+    V4l2Source({camera("/dev/video0")}, fake);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("the driver offers 64x48 YUYV"), std::string::npos) << e.what();
+  }
+}
+
+TEST(V4l2, TheRealSystemSaysWhenThereIsNoCamera) {
+  try {
+    V4l2Source({camera("/dev/hmdtrack-no-such-camera")});
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("no such camera"), std::string::npos) << e.what();
+  }
+}
+
+TEST(V4l2, StreamsZeroCopyFramesWithKernelTimestampsAndRequeuesThem) {
+  auto fake = std::make_shared<FakeV4l2>();
+  std::vector<std::pair<Timestamp, int>> seen;
+  std::mutex mutex;
+  {
+    V4l2Source source({camera("/dev/video0")}, fake, 4);
+    EXPECT_EQ(fake->rate_denominator, 90'000u);  // 1000 / 90000 s per frame
+    EXPECT_EQ(fake->controls[V4L2_CID_EXPOSURE_AUTO], V4L2_EXPOSURE_MANUAL);
+    EXPECT_EQ(fake->controls[V4L2_CID_EXPOSURE_ABSOLUTE], 40);
+    source.start([&](FrameRef f) {
+      std::lock_guard<std::mutex> lock(mutex);
+      EXPECT_EQ(f->width, 64);
+      EXPECT_EQ(f->stride, 72);  // the driver's padded rows
+      seen.push_back({f->device_ns, f->data[0]});
+      // f goes out of scope here: the buffer returns to the driver, so 4 buffers carry many frames.
+    });
+    for (int i = 0; i < 200; ++i) {
+      {
+        std::lock_guard<std::mutex> lock(mutex);
+        if (seen.size() >= 20) break;
+      }
+      std::this_thread::sleep_for(2ms);
+    }
+    source.stop();
+    EXPECT_EQ(fake->streamons, 1);
+    EXPECT_EQ(fake->streamoffs, 1);
+    EXPECT_GE(source.stats().delivered, 20u);
+  }
+  ASSERT_GE(seen.size(), 20u);
+  for (std::size_t i = 0; i < seen.size(); ++i) {
+    EXPECT_EQ(seen[i].first, 5'000'000'000LL + static_cast<Timestamp>(i) * 11'111'000);  // the kernel's stamp
+    EXPECT_EQ(seen[i].second, static_cast<int>(i & 0xff));                            // the frame's pixels
+  }
+}
