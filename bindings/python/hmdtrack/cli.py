@@ -192,7 +192,8 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="track a recording: one z per headset frame")
     run.add_argument("--recording", type=Path, help="recording folder (docs/recording-format.md)")
     run.add_argument("--v4l2", nargs="+", metavar="ROLE=DEVICE",
-                     help="live V4L2 cameras instead, e.g. mouth=/dev/video0 eye_left=/dev/video2 eye_right=/dev/video4")
+                     help="live V4L2 cameras instead, e.g. mouth=/dev/video0 eye_left=/dev/video2 "
+                          "eye_right=/dev/video4")
     run.add_argument("--v4l2-size", default="400x400", help="V4L2 capture size WIDTHxHEIGHT")
     run.add_argument("--v4l2-format", default="gray8", choices=("gray8", "gray16", "yuyv"))
     run.add_argument("--v4l2-fps", type=float, default=90.0)
