@@ -99,3 +99,23 @@ def test_run_with_a_v4l2_camera_that_is_not_there():
                         str(DEFAULT_MODEL)], capture_output=True, text=True, timeout=60)
     assert p.returncode == 1
     assert "/dev/hmdtrack-absent0: no such camera" in p.stderr
+
+
+def test_dump_inputs_writes_what_the_encoder_sees(tmp_path, real_recording, default_model):
+    out = tmp_path / "inputs"
+    p = subprocess.run([sys.executable, "-m", "hmdtrack", "run", "--recording", str(real_recording), "--model",
+                        str(default_model), "--quiet", "--dump-inputs", str(out)], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr
+    files = sorted(out.glob("*.npy"))
+    assert len(files) == 3 * 52
+    first = sorted(out.glob("*_mouth.npy"))[0]
+    x = np.load(first)
+    assert x.shape == (1, 1, 64, 64) and x.dtype == np.float32
+    # The encoder given these tensors gives the tracker's z.
+    t = int(first.name.split("_")[0])
+    package = hmdtrack.ModelPackage.load(str(default_model))
+    enc = hmdtrack.Encoder(package)
+    mu, _ = enc.run(*(np.load(out / f"{t}_{r}.npy")[0, 0] for r in hmdtrack.ROLES))
+    result = next(r for r in hmdtrack.Tracker(str(real_recording), str(default_model)) if r.timestamp == t)
+    np.testing.assert_allclose(mu, result.y, atol=1e-6)

@@ -77,3 +77,16 @@ def test_architecture_follows_the_paper():
     assert e.fc_mu.out_features == 256 and e.fc_log_sigma.out_features == 256
     with pytest.raises(ValueError, match="vanishes"):
         HeadsetEncoder({r: (64, 64) for r in ROLES}, kernel_size=4)
+
+
+def test_execution_provider_falls_back_to_cpu_and_says_why(default_model):
+    p = hmdtrack.ModelPackage.load(str(default_model))
+    cpu = hmdtrack.Encoder(p, intra_op_threads=1)
+    assert cpu.provider == "cpu" and cpu.fallback_reason == ""
+    cuda = hmdtrack.Encoder(p, intra_op_threads=1, provider="cuda")  # this machine's ONNX Runtime is a CPU build
+    assert cuda.provider == "cpu"
+    assert "CUDAExecutionProvider is not in this ONNX Runtime build" in cuda.fallback_reason
+    x = [np.zeros((i["height"], i["width"]), np.float32) for i in p.inputs]
+    np.testing.assert_array_equal(cuda.run(*x)[0], cpu.run(*x)[0])  # and runs the same
+    with pytest.raises(hmdtrack.Error, match="unknown execution provider 'npu'"):
+        hmdtrack.Encoder(p, provider="npu")

@@ -21,12 +21,17 @@ def _run(args: argparse.Namespace) -> int:
             print(f"hmdtrack run: --osc expects HOST:PORT, got {args.osc!r}", file=sys.stderr)
             return 2
         osc = (host or "127.0.0.1", int(port))
-    common = {"intra_op_threads": args.threads, "int8": args.int8, "osc": osc,
+    common = {"intra_op_threads": args.threads, "int8": args.int8, "osc": osc, "provider": args.provider,
               "csv": None if args.out is None else str(args.out),
               "calibration": None if args.calibration is None else str(args.calibration)}
     if (args.recording is None) == (not args.v4l2):
         print("hmdtrack run: give --recording DIR or --v4l2 ROLE=DEVICE ...", file=sys.stderr)
         return 2
+    if args.dump_inputs is not None:
+        if args.recording is None:
+            print("hmdtrack run: --dump-inputs works on a --recording", file=sys.stderr)
+            return 2
+        _dump_inputs(args)
     if args.v4l2:
         try:
             width, height = (int(v) for v in args.v4l2_size.lower().split("x"))
@@ -90,6 +95,26 @@ def _run(args: argparse.Namespace) -> int:
         file=sys.stderr if args.quiet else sys.stdout,
     )
     return 0
+
+
+def _dump_inputs(args: argparse.Namespace) -> None:
+    """The encoder's input tensors of every headset frame, as .npy [1, 1, H, W] float32 per role, named
+    TIMESTAMP_ROLE.npy: made by the same C++ sync and preprocessing the tracker runs."""
+    import numpy as np
+
+    from . import HeadsetFrames, ModelPackage
+
+    package = ModelPackage.load(str(args.model))
+    out = Path(args.dump_inputs)
+    out.mkdir(parents=True, exist_ok=True)
+    frames = HeadsetFrames(str(args.recording), package.inputs,
+                           calibration=None if args.calibration is None else str(args.calibration))
+    n = 0
+    for frame in frames:
+        for role, tensor in frame["inputs"].items():
+            np.save(out / f"{frame['timestamp']}_{role}.npy", tensor[None, None].astype(np.float32))
+        n += 1
+    print(f"wrote the encoder inputs of {n} headset frames to {out}", file=sys.stderr)
 
 
 def _export(args: argparse.Namespace) -> int:
@@ -207,6 +232,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--loop", action="store_true", help="start the recording over at its end (Ctrl-C stops)")
     run.add_argument("--osc", metavar="HOST:PORT", help="send z and status as OSC messages over UDP (docs/tracker.md)")
     run.add_argument("--int8", action="store_true", help="run the package's int8 encoder")
+    run.add_argument("--provider", default="cpu", choices=("cpu", "cuda", "tensorrt", "openvino", "xnnpack"),
+                     help="ONNX Runtime execution provider; falls back to cpu (and says why) when unavailable")
+    run.add_argument("--dump-inputs", type=Path, metavar="DIR",
+                     help="also write every headset frame's encoder input tensors as .npy (what the encoder sees)")
     run.add_argument("--calibration", type=Path,
                      help="headset calibration file: each camera's crop box (docs/calibration.md)")
     run.add_argument("--quiet", action="store_true", help="no per-frame rows on stdout")

@@ -239,9 +239,11 @@ NB_MODULE(_core, m) {
           }, "image"_a, "The encoder input tensor for this image, float32 [H, W].");
 
   nb::class_<Encoder>(m, "Encoder", "The headset encoder run by ONNX Runtime from the C++ core.")
-      .def("__init__", [](Encoder* self, const ModelPackage& p, int threads, bool int8) {
-            new (self) Encoder(p, EncoderOptions{threads, int8});
-          }, "package"_a, "intra_op_threads"_a = 0, "int8"_a = false)
+      .def("__init__", [](Encoder* self, const ModelPackage& p, int threads, bool int8, const std::string& provider) {
+            new (self) Encoder(p, EncoderOptions{threads, int8, provider});
+          }, "package"_a, "intra_op_threads"_a = 0, "int8"_a = false, "provider"_a = "cpu")
+      .def_prop_ro("provider", &Encoder::provider, "the execution provider in use (cpu after a fallback)")
+      .def_prop_ro("fallback_reason", &Encoder::fallback_reason, "why the requested provider is not in use")
       .def("run", [](Encoder& e, Tensor mouth, Tensor eye_left, Tensor eye_right) {
             const Tensor* inputs[3] = {&mouth, &eye_left, &eye_right};
             for (CameraRole role : kHeadsetRoles) {
@@ -265,7 +267,8 @@ NB_MODULE(_core, m) {
                                  "Deterministic replay of a recording as synced, preprocessed headset frames: exactly "
                                  "the tensors the tracker feeds its encoder (for training, evaluation, debugging).")
       .def("__init__", [](HeadsetFrameReader* self, const std::filesystem::path& recording, const nb::list& inputs,
-                          const std::map<std::string, std::array<int, 4>>& crops) {
+                          const std::map<std::string, std::array<int, 4>>& crops,
+                          std::optional<std::filesystem::path> calibration) {
             std::vector<ModelInput> specs(kHeadsetRoles.size());
             std::vector<bool> seen(kHeadsetRoles.size(), false);
             for (nb::handle item : inputs) {
@@ -284,10 +287,15 @@ NB_MODULE(_core, m) {
             for (bool s : seen) {
               if (!s) throw Error("HeadsetFrames: `inputs` needs one entry per role: mouth, eye_left, eye_right");
             }
-            const auto c = crops_arg(crops);
+            auto c = crops_arg(crops);
+            if (calibration) {
+              if (!crops.empty()) throw Error("give crops or a calibration file, not both");
+              c = HeadsetCalibration::load(*calibration).crops();
+            }
             nb::gil_scoped_release release;
             new (self) HeadsetFrameReader(recording, specs, c);
           }, "recording"_a, "inputs"_a, "crops"_a = std::map<std::string, std::array<int, 4>>{},
+          "calibration"_a = nb::none(),
           "inputs: one dict per role with role, width, height, mean, std (ModelPackage.inputs has this form).")
       .def("__iter__", [](nb::handle self) { return self; })
       .def("__next__", [](HeadsetFrameReader& reader) {
@@ -426,14 +434,14 @@ NB_MODULE(_core, m) {
                                double speed, bool loop, int threads, bool int8,
                                const std::map<std::string, std::array<int, 4>>& crops,
                                std::optional<std::pair<std::string, int>> osc, std::optional<std::filesystem::path> csv,
-                               std::optional<std::filesystem::path> calibration, bool preload) {
+                               std::optional<std::filesystem::path> calibration, bool preload, const std::string& provider) {
             ReplayOptions replay;
             replay.preload = preload;
             replay.realtime = realtime;
             replay.speed = speed;
             replay.loop = loop;
             LiveTrackerOptions options;
-            options.encoder = {threads, int8};
+            options.encoder = {threads, int8, provider};
             options.crops = crops_arg(crops);
             if (calibration) {
               if (!crops.empty()) throw Error("give crops or a calibration file, not both");
@@ -452,12 +460,13 @@ NB_MODULE(_core, m) {
             return t.release();
           }, "recording"_a, "model"_a, "realtime"_a = false, "speed"_a = 1.0, "loop"_a = false,
           "intra_op_threads"_a = 0, "int8"_a = false, "crops"_a = std::map<std::string, std::array<int, 4>>{},
-          "osc"_a = nb::none(), "csv"_a = nb::none(), "calibration"_a = nb::none(), "preload"_a = false,
+          "osc"_a = nb::none(), "csv"_a = nb::none(), "calibration"_a = nb::none(), "preload"_a = false, "provider"_a = "cpu",
           nb::rv_policy::take_ownership,
           "A tracker replaying a recording: realtime (paced, may drop like a live camera) or deterministic.")
       .def_static("v4l2", [](const std::vector<std::map<std::string, std::string>>& cameras, const std::filesystem::path& model,
                              int threads, bool int8, std::optional<std::pair<std::string, int>> osc,
-                             std::optional<std::filesystem::path> csv, std::optional<std::filesystem::path> calibration) {
+                             std::optional<std::filesystem::path> csv, std::optional<std::filesystem::path> calibration,
+                             const std::string& provider) {
             std::vector<V4l2Camera> cams;
             for (const auto& c : cameras) {
               V4l2Camera v;
@@ -476,7 +485,7 @@ NB_MODULE(_core, m) {
               cams.push_back(v);
             }
             LiveTrackerOptions options;
-            options.encoder = {threads, int8};
+            options.encoder = {threads, int8, provider};
             if (calibration) options.crops = HeadsetCalibration::load(*calibration).crops();
             std::unique_ptr<LiveTracker> t;
             {
@@ -487,7 +496,7 @@ NB_MODULE(_core, m) {
             }
             return t.release();
           }, "cameras"_a, "model"_a, "intra_op_threads"_a = 0, "int8"_a = false, "osc"_a = nb::none(),
-          "csv"_a = nb::none(), "calibration"_a = nb::none(), nb::rv_policy::take_ownership,
+          "csv"_a = nb::none(), "calibration"_a = nb::none(), "provider"_a = "cpu", nb::rv_policy::take_ownership,
           "A live tracker on V4L2 cameras: cameras = [{'device': '/dev/video0', 'role': 'mouth', 'width': '400', "
           "'height': '400', 'format': 'gray8', 'rate_hz': '90', 'exposure': '40'}, ...].")
       .def("start", &LiveTracker::start, nb::call_guard<nb::gil_scoped_release>())

@@ -15,6 +15,9 @@ namespace hmdtrack {
 struct EncoderOptions {
   int intra_op_threads = 0;  ///< 0: ONNX Runtime's default (one per physical core)
   bool int8 = false;         ///< use the package's statically quantized encoder
+  /// Execution provider by name: cpu, cuda, tensorrt, openvino or xnnpack. One the installed ONNX
+  /// Runtime lacks (or that fails to start) falls back to cpu; provider() and fallback_reason() say so.
+  std::string provider = "cpu";
 };
 
 /// @brief One ONNX Runtime session over preallocated input and output tensors: the caller writes
@@ -33,6 +36,10 @@ class Encoder {
   const float* mu() const;
   const float* log_sigma() const;
   int y_dim() const;
+  /// The execution provider the session runs on (cpu after a fallback).
+  const std::string& provider() const;
+  /// Why the requested provider is not the one used; empty when it is.
+  const std::string& fallback_reason() const;
 
  private:
   struct Impl;

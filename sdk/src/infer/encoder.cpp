@@ -1,5 +1,7 @@
 // SPDX-License-Identifier: Apache-2.0
+#include <algorithm>
 #include <array>
+#include <cstdio>
 #include <mutex>
 
 #include "hmdtrack/encoder.hpp"
@@ -31,6 +33,47 @@ std::string onnxruntime_version() { return OrtGetApiBase()->GetVersionString(); 
 
 namespace {
 
+/// ONNX Runtime's name of each provider we know how to ask for.
+const char* ort_provider_name(const std::string& name) {
+  if (name == "cpu") return "CPUExecutionProvider";
+  if (name == "cuda") return "CUDAExecutionProvider";
+  if (name == "tensorrt") return "TensorrtExecutionProvider";
+  if (name == "openvino") return "OpenVINOExecutionProvider";
+  if (name == "xnnpack") return "XnnpackExecutionProvider";
+  return nullptr;
+}
+
+/// Adds the provider to the session options; the reason it cannot, or empty.
+std::string append_provider(Ort::SessionOptions& so, const std::string& name) {
+  const char* ort_name = ort_provider_name(name);
+  const std::vector<std::string> available = Ort::GetAvailableProviders();
+  if (std::find(available.begin(), available.end(), ort_name) == available.end()) {
+    std::string list;
+    for (const auto& p : available) list += (list.empty() ? "" : ", ") + p;
+    return std::string(ort_name) + " is not in this ONNX Runtime build (it has " + list + ")";
+  }
+  try {
+    if (name == "cuda") {
+      OrtCUDAProviderOptionsV2* cuda = nullptr;
+      Ort::ThrowOnError(Ort::GetApi().CreateCUDAProviderOptions(&cuda));
+      so.AppendExecutionProvider_CUDA_V2(*cuda);
+      Ort::GetApi().ReleaseCUDAProviderOptions(cuda);
+    } else if (name == "tensorrt") {
+      OrtTensorRTProviderOptionsV2* trt = nullptr;
+      Ort::ThrowOnError(Ort::GetApi().CreateTensorRTProviderOptions(&trt));
+      so.AppendExecutionProvider_TensorRT_V2(*trt);
+      Ort::GetApi().ReleaseTensorRTProviderOptions(trt);
+    } else if (name == "openvino") {
+      so.AppendExecutionProvider("OpenVINO", {});
+    } else if (name == "xnnpack") {
+      so.AppendExecutionProvider("XNNPACK", {});
+    }
+  } catch (const Ort::Exception& e) {
+    return std::string(ort_name) + " failed to start: " + e.what();
+  }
+  return {};
+}
+
 std::string shape_string(const std::vector<int64_t>& shape) {
   std::string s = "[";
   for (std::size_t i = 0; i < shape.size(); ++i) s += (i ? ", " : "") + std::to_string(shape[i]);
@@ -53,6 +96,8 @@ struct Encoder::Impl {
   std::vector<Ort::Value> input_values;
   std::vector<Ort::Value> output_values;
   int y_dim = 0;
+  std::string provider = "cpu";
+  std::string fallback_reason;
 
   [[noreturn]] void fail(const std::string& message) const { throw Error(path + ": " + message); }
 };
@@ -69,6 +114,22 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
     if (options.intra_op_threads > 0) so.SetIntraOpNumThreads(options.intra_op_threads);
     so.SetInterOpNumThreads(1);
     so.SetGraphOptimizationLevel(GraphOptimizationLevel::ORT_ENABLE_ALL);
+    if (ort_provider_name(options.provider) == nullptr) {
+      throw Error("unknown execution provider '" + options.provider + "' (expected cpu, cuda, tensorrt, openvino or xnnpack)");
+    }
+    if (options.provider != "cpu") {
+      d.fallback_reason = append_provider(so, options.provider);
+      if (d.fallback_reason.empty()) {
+        d.provider = options.provider;
+      } else {
+        std::fprintf(stderr, "hmdtrack: execution provider %s unavailable, using cpu: %s\n", options.provider.c_str(),
+                     d.fallback_reason.c_str());
+        so = Ort::SessionOptions();
+        if (options.intra_op_threads > 0) so.SetIntraOpNumThreads(options.intra_op_threads);
+        so.SetInterOpNumThreads(1);
+        so.SetGraphOptimizationLevel(GraphOptimizationLevel::ORT_ENABLE_ALL);
+      }
+    }
     d.session = Ort::Session(env, d.path.c_str(), so);
 
     // The graph must take exactly the manifest's inputs, each [N, 1, H, W] with N = 1 or dynamic.
@@ -153,5 +214,8 @@ void Regressor::apply(const float* y, float* z) const {
     z[i] = static_cast<float>(acc);
   }
 }
+
+const std::string& Encoder::provider() const { return impl_->provider; }
+const std::string& Encoder::fallback_reason() const { return impl_->fallback_reason; }
 
 }  // namespace hmdtrack
