@@ -143,3 +143,34 @@ def test_the_sdk_reads_the_calibration_tools_file_and_crops_with_it(tmp_path, re
     bad.write_text(path.read_text().replace("x: 8", "x: 90", 1))
     with pytest.raises(hmdtrack.Error, match="crop"):
         hmdtrack.Tracker(str(real_recording), str(default_model), calibration=str(bad))
+
+
+@pytest.mark.parametrize("copy", [False, True], ids=["zero-copy", "copy"])
+def test_frames_pushed_from_numpy_give_the_replay_trackers_z(real_recording, default_model, copy):
+    import sys
+
+    reader = hmdtrack.RecordingReader(str(real_recording))
+    expected = list(hmdtrack.Tracker(str(real_recording), str(default_model)))[:12]
+    cams = [{"role": c.role, "width": str(c.width), "height": str(c.height), "rate_hz": str(c.rate_hz)}
+            for c in reader.cameras]
+    live = hmdtrack.LiveTracker.push_source(cams, str(default_model), realtime=False)
+    live.start()
+    images = []
+    for r in expected:  # each headset frame's three images, at their own timestamps
+        for k, role in enumerate(hmdtrack.ROLES):
+            cam = reader.camera_for_role(role)
+            image = reader.read_image(cam, int(r.frame_index[k]))
+            images.append(image)
+            assert live.push(role, image, int(r.frame_timestamps[k]), copy=copy)
+    got = [live.next(5.0) for _ in expected]
+    live.stop()
+    assert [g.timestamp for g in got] == [r.timestamp for r in expected]
+    np.testing.assert_allclose(np.stack([g.z for g in got]), np.stack([r.z for r in expected]), atol=1e-6)
+    # The lent arrays are let go once the pipeline is done with them: each is held as often as an
+    # array that was never pushed.
+    del live, image
+    images.append(np.zeros(4))  # never pushed, held by the list alone, like the pushed ones now
+    assert len({sys.getrefcount(im) for im in images}) == 1
+    with pytest.raises(hmdtrack.Error, match="not a push source"):
+        replay = hmdtrack.LiveTracker.replay(str(real_recording), str(default_model))
+        replay.push("mouth", images[0], 1)

@@ -13,6 +13,7 @@
 #include <nanobind/stl/vector.h>
 
 #include <cstring>
+#include <mutex>
 
 #include "hmdtrack/hmdtrack.hpp"
 
@@ -114,6 +115,32 @@ std::map<CameraRole, CropBox> crops_arg(const std::map<std::string, std::array<i
 }
 
 using Tensor = nb::ndarray<const float, nb::device::cpu, nb::c_contig>;
+
+// Numpy arrays lent to the pipeline (zero-copy push): the pipeline thread must not touch Python when
+// it lets go of one (it would need the GIL, which the thread that stops the tracker may hold), so it
+// only notes the array here; the references are dropped on the next call from Python.
+struct LentArrays {
+  std::mutex mutex;
+  std::vector<PyObject*> done;
+};
+LentArrays& lent_arrays() {
+  static LentArrays* lent = new LentArrays;  // never destroyed: the pipeline may still note one at exit
+  return *lent;
+}
+void lent_release(void* object) {
+  LentArrays& l = lent_arrays();
+  std::lock_guard<std::mutex> lock(l.mutex);
+  l.done.push_back(static_cast<PyObject*>(object));
+}
+void drop_lent_arrays() {  // with the GIL held
+  std::vector<PyObject*> done;
+  {
+    LentArrays& l = lent_arrays();
+    std::lock_guard<std::mutex> lock(l.mutex);
+    done.swap(l.done);
+  }
+  for (PyObject* o : done) Py_DECREF(o);
+}
 
 }  // namespace
 
@@ -499,8 +526,84 @@ NB_MODULE(_core, m) {
           "csv"_a = nb::none(), "calibration"_a = nb::none(), "provider"_a = "cpu", nb::rv_policy::take_ownership,
           "A live tracker on V4L2 cameras: cameras = [{'device': '/dev/video0', 'role': 'mouth', 'width': '400', "
           "'height': '400', 'format': 'gray8', 'rate_hz': '90', 'exposure': '40'}, ...].")
+      .def_static("push_source", [](const std::vector<std::map<std::string, std::string>>& cameras,
+                                    const std::filesystem::path& model, int threads, bool int8, bool realtime,
+                                    std::optional<std::pair<std::string, int>> osc, std::optional<std::filesystem::path> csv,
+                                    std::optional<std::filesystem::path> calibration, const std::string& provider) {
+            std::vector<SourceCamera> cams;
+            for (const auto& c : cameras) {
+              SourceCamera s;
+              auto field = [&](const char* k) -> const std::string& {
+                auto it = c.find(k);
+                if (it == c.end()) throw Error(std::string("push camera: missing '") + k + "'");
+                return it->second;
+              };
+              s.role = headset_role_arg(field("role"));
+              s.width = std::stoi(field("width"));
+              s.height = std::stoi(field("height"));
+              s.format = c.count("format") ? format_arg(c.at("format")) : PixelFormat::gray8;
+              s.rate_hz = c.count("rate_hz") ? std::stod(c.at("rate_hz")) : 90.0;
+              cams.push_back(s);
+            }
+            LiveTrackerOptions options;
+            options.encoder = {threads, int8, provider};
+            options.capture_policy = realtime ? DropPolicy::drop_oldest : DropPolicy::block;
+            if (calibration) options.crops = HeadsetCalibration::load(*calibration).crops();
+            std::unique_ptr<LiveTracker> t;
+            {
+              nb::gil_scoped_release release;
+              t = std::make_unique<LiveTracker>(std::make_unique<PushSource>(cams), model, options);
+              if (osc) t->add_sink(std::make_shared<OscSender>(osc->first, osc->second));
+              if (csv) t->add_sink(std::make_shared<CsvSink>(*csv));
+            }
+            return t.release();
+          }, "cameras"_a, "model"_a, "intra_op_threads"_a = 0, "int8"_a = false, "realtime"_a = true,
+          "osc"_a = nb::none(), "csv"_a = nb::none(), "calibration"_a = nb::none(), "provider"_a = "cpu",
+          nb::rv_policy::take_ownership,
+          "A tracker fed by push(): cameras = [{'role': 'mouth', 'width': '400', 'height': '400', 'format': 'gray8', "
+          "'rate_hz': '90'}, ...]. realtime: a full queue drops its oldest frame; else push() waits.")
+      .def("push", [](LiveTracker& t, const std::string& role_name, nb::handle array, Timestamp device_ns,
+                      Timestamp host_ns, bool copy) {
+            drop_lent_arrays();
+            auto image = nb::cast<nb::ndarray<nb::ndim<2>, nb::device::cpu>>(array);
+            auto* push = dynamic_cast<PushSource*>(&t.source());
+            if (push == nullptr) throw Error("LiveTracker.push: this tracker's source is not a push source");
+            const CameraRole role = headset_role_arg(role_name);
+            PixelFormat format = PixelFormat::gray8;
+            if (image.dtype() == nb::dtype<std::uint16_t>()) format = PixelFormat::gray16;
+            else if (image.dtype() != nb::dtype<std::uint8_t>()) throw Error("LiveTracker.push: image must be uint8 or uint16");
+            const int bpp = bytes_per_pixel(format);
+            if (image.stride(1) != 1) throw Error("LiveTracker.push: image rows must be contiguous");
+            const int stride = static_cast<int>(image.stride(0)) * bpp;
+            const auto* data = static_cast<const std::uint8_t*>(image.data());
+            if (copy) {
+              nb::gil_scoped_release release;
+              return push->push(role, data, stride, device_ns, host_ns);
+            }
+            Frame f;
+            f.role = role;
+            f.format = format;
+            f.width = static_cast<int>(image.shape(1));
+            f.height = static_cast<int>(image.shape(0));
+            f.stride = stride;
+            f.data = data;
+            f.device_ns = device_ns;
+            f.host_ns = host_ns;
+            PyObject* owner = array.ptr();  // the numpy array lives until the pipeline lets go
+            Py_INCREF(owner);
+            nb::gil_scoped_release release;
+            return push->push_lent(f, &lent_release, owner);
+          }, "role"_a, "image"_a, "device_ns"_a, "host_ns"_a = 0, "copy"_a = false,
+          "Delivers one camera frame (zero-copy unless copy=True: the array is kept alive until the pipeline is "
+          "done with it, and must not be written meanwhile). False when it was not taken (not started, or no room).")
       .def("start", &LiveTracker::start, nb::call_guard<nb::gil_scoped_release>())
-      .def("stop", &LiveTracker::stop, nb::call_guard<nb::gil_scoped_release>())
+      .def("stop", [](LiveTracker& t) {
+            {
+              nb::gil_scoped_release release;
+              t.stop();
+            }
+            drop_lent_arrays();
+          })
       .def_prop_ro("finished", &LiveTracker::finished)
       .def("next", [](LiveTracker& t, double timeout_s) -> std::optional<LiveResult> {
             // Wait in short slices with the GIL released, so that Ctrl-C (a pending signal) ends the wait.
@@ -512,6 +615,7 @@ NB_MODULE(_core, m) {
                 nb::gil_scoped_release release;
                 got = t.next(*result, std::chrono::milliseconds(50));
               }
+              drop_lent_arrays();
               if (got) return *result;
               if (PyErr_CheckSignals() != 0) throw nb::python_error();
               if (t.finished() || std::chrono::steady_clock::now() >= deadline) return std::nullopt;

@@ -242,6 +242,10 @@ void LiveTracker::stop() {
   d.source->stop();
   if (d.pipeline.joinable()) d.pipeline.join();
   d.results.close();
+  // Every frame goes back to its source now (a pool, the driver, a lender), not when the tracker dies.
+  for (auto& h : d.held) h.release_before(std::nullopt);
+  while (d.capture.try_pop()) {
+  }
   // ... phase two (the destructor) frees.
 }
 
