@@ -31,7 +31,7 @@ struct SourceCamera {
 struct SourceStats {
   std::uint64_t delivered = 0;       ///< frames handed to the sink
   std::uint64_t pool_exhausted = 0;  ///< frames lost because every pool buffer was still in use
-  std::uint64_t late = 0;            ///< real-time replay: frames delivered after their time
+  std::uint64_t late = 0;            ///< real-time replay: frames delivered more than 1 ms after their time
   std::uint64_t loops = 0;           ///< replay: times the recording started over
 };
 

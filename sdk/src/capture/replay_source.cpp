@@ -21,6 +21,10 @@ Timestamp monotonic_now() {
 
 namespace {
 
+/// A real-time frame delivered more than this after its time counts as late (a timer's wake-up
+/// alone takes tens of microseconds).
+constexpr Timestamp kLateNs = 1'000'000;
+
 void sleep_until_monotonic(Timestamp t_ns) {
   timespec ts{static_cast<time_t>(t_ns / 1'000'000'000), static_cast<long>(t_ns % 1'000'000'000)};
   while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
@@ -98,7 +102,7 @@ struct ReplaySource::Impl {
           const Timestamp recorded = e.timestamp + shift;
           if (options.realtime) {
             const auto due = start_host + static_cast<Timestamp>(static_cast<double>(recorded - start_rec) / options.speed);
-            if (monotonic_now() > due) {
+            if (monotonic_now() > due + kLateNs) {
               late.fetch_add(1);
             } else {
               sleep_until_monotonic(due);

@@ -231,6 +231,8 @@ void LiveTracker::add_sink(std::shared_ptr<ResultSink> sink) { impl_->sinks.push
 void LiveTracker::start() {
   Impl& d = *impl_;
   if (d.pipeline.joinable()) throw Error("LiveTracker: already started");
+  // ONNX Runtime's first runs allocate and plan; done here, not on the first camera frames.
+  for (int i = 0; i < 3; ++i) d.encoder.run();
   d.pipeline = std::thread([&d] { d.run(); });
   d.source->start([&d](FrameRef frame) { d.capture.push(std::move(frame)); });
 }
