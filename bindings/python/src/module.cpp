@@ -468,7 +468,8 @@ NB_MODULE(_core, m) {
             replay.speed = speed;
             replay.loop = loop;
             LiveTrackerOptions options;
-            options.encoder = {threads, int8, provider};
+            // Live, ONNX Runtime's threads sleep between frames and leave the cores to capture.
+            options.encoder = {threads, int8, provider, /*spin=*/!realtime};
             options.crops = crops_arg(crops);
             if (calibration) {
               if (!crops.empty()) throw Error("give crops or a calibration file, not both");
@@ -512,7 +513,7 @@ NB_MODULE(_core, m) {
               cams.push_back(v);
             }
             LiveTrackerOptions options;
-            options.encoder = {threads, int8, provider};
+            options.encoder = {threads, int8, provider, /*spin=*/false};
             if (calibration) options.crops = HeadsetCalibration::load(*calibration).crops();
             std::unique_ptr<LiveTracker> t;
             {
@@ -546,7 +547,7 @@ NB_MODULE(_core, m) {
               cams.push_back(s);
             }
             LiveTrackerOptions options;
-            options.encoder = {threads, int8, provider};
+            options.encoder = {threads, int8, provider, /*spin=*/!realtime};
             options.capture_policy = realtime ? DropPolicy::drop_oldest : DropPolicy::block;
             if (calibration) options.crops = HeadsetCalibration::load(*calibration).crops();
             std::unique_ptr<LiveTracker> t;

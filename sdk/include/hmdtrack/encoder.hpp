@@ -18,6 +18,9 @@ struct EncoderOptions {
   /// Execution provider by name: cpu, cuda, tensorrt, openvino or xnnpack. One the installed ONNX
   /// Runtime lacks (or that fails to start) falls back to cpu; provider() and fallback_reason() say so.
   std::string provider = "cpu";
+  /// ONNX Runtime's intra-op threads spin between runs (fastest back-to-back runs) or sleep (they
+  /// leave the cores to capture and everything else between camera frames: the live default).
+  bool spin = true;
 };
 
 /// @brief One ONNX Runtime session over preallocated input and output tensors: the caller writes

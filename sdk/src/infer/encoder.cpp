@@ -111,9 +111,13 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
     Ort::Env& env = detail::ort_env();
     d.memory = Ort::MemoryInfo::CreateCpu(OrtArenaAllocator, OrtMemTypeDefault);
     Ort::SessionOptions so;
-    if (options.intra_op_threads > 0) so.SetIntraOpNumThreads(options.intra_op_threads);
-    so.SetInterOpNumThreads(1);
-    so.SetGraphOptimizationLevel(GraphOptimizationLevel::ORT_ENABLE_ALL);
+    auto configure = [&options](Ort::SessionOptions& o) {
+      if (options.intra_op_threads > 0) o.SetIntraOpNumThreads(options.intra_op_threads);
+      o.SetInterOpNumThreads(1);
+      o.SetGraphOptimizationLevel(GraphOptimizationLevel::ORT_ENABLE_ALL);
+      if (!options.spin) o.AddConfigEntry("session.intra_op.allow_spinning", "0");
+    };
+    configure(so);
     if (ort_provider_name(options.provider) == nullptr) {
       throw Error("unknown execution provider '" + options.provider + "' (expected cpu, cuda, tensorrt, openvino or xnnpack)");
     }
@@ -125,9 +129,7 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
         std::fprintf(stderr, "hmdtrack: execution provider %s unavailable, using cpu: %s\n", options.provider.c_str(),
                      d.fallback_reason.c_str());
         so = Ort::SessionOptions();
-        if (options.intra_op_threads > 0) so.SetIntraOpNumThreads(options.intra_op_threads);
-        so.SetInterOpNumThreads(1);
-        so.SetGraphOptimizationLevel(GraphOptimizationLevel::ORT_ENABLE_ALL);
+        configure(so);
       }
     }
     d.session = Ort::Session(env, d.path.c_str(), so);
