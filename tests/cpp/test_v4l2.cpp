@@ -105,6 +105,21 @@ class FakeV4l2 : public V4l2Device {
         ++frame_;
         return 0;
       }
+      case VIDIOC_ENUM_FMT: {
+        auto* f = static_cast<v4l2_fmtdesc*>(arg);
+        if (f->index > 1) return errno = EINVAL, -1;
+        f->pixelformat = f->index == 0 ? V4L2_PIX_FMT_GREY : V4L2_PIX_FMT_YUYV;
+        std::strcpy(reinterpret_cast<char*>(f->description), f->index == 0 ? "8-bit Greyscale" : "YUYV 4:2:2");
+        return 0;
+      }
+      case VIDIOC_ENUM_FRAMESIZES: {
+        auto* s = static_cast<v4l2_frmsizeenum*>(arg);
+        if (s->index > 1) return errno = EINVAL, -1;
+        s->type = V4L2_FRMSIZE_TYPE_DISCRETE;
+        s->discrete.width = s->index == 0 ? 400 : 200;
+        s->discrete.height = s->index == 0 ? 400 : 200;
+        return 0;
+      }
       case VIDIOC_STREAMON:
         ++streamons;
         streaming_ = true;
@@ -212,4 +227,16 @@ TEST(V4l2, StreamsZeroCopyFramesWithKernelTimestampsAndRequeuesThem) {
     EXPECT_EQ(seen[i].first, 5'000'000'000LL + static_cast<Timestamp>(i) * 11'111'000);  // the kernel's stamp
     EXPECT_EQ(seen[i].second, static_cast<int>(i & 0xff));                            // the frame's pixels
   }
+}
+
+TEST(V4l2, ListsCaptureDevicesAndWhatTheyOffer) {
+  auto fake = std::make_shared<FakeV4l2>();
+  const auto found = list_v4l2_devices({"/dev/video0", "/dev/video9", "/dev/busy"}, fake);
+  ASSERT_EQ(found.size(), 1u);  // the absent and the busy one are left out
+  EXPECT_EQ(found[0].path, "/dev/video0");
+  EXPECT_EQ(found[0].card, "fake IR camera");
+  ASSERT_EQ(found[0].formats.size(), 2u);
+  EXPECT_EQ(found[0].formats[0].fourcc, "GREY");
+  EXPECT_EQ(found[0].formats[1].description, "YUYV 4:2:2");
+  EXPECT_EQ(found[0].formats[0].sizes, (std::vector<std::pair<int, int>>{{400, 400}, {200, 200}}));
 }

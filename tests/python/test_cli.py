@@ -119,3 +119,14 @@ def test_dump_inputs_writes_what_the_encoder_sees(tmp_path, real_recording, defa
     mu, _ = enc.run(*(np.load(out / f"{t}_{r}.npy")[0, 0] for r in hmdtrack.ROLES))
     result = next(r for r in hmdtrack.Tracker(str(real_recording), str(default_model)) if r.timestamp == t)
     np.testing.assert_allclose(mu, result.y, atol=1e-6)
+
+
+def test_devices_lists_no_camera_on_a_machine_without_one():
+    import glob
+    import json
+
+    p = subprocess.run([sys.executable, "-m", "hmdtrack", "devices", "--json"], capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 0, p.stderr
+    found = json.loads(p.stdout)["v4l2"]
+    assert isinstance(found, list) and len(found) <= len(glob.glob("/dev/video*"))

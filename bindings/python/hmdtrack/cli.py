@@ -163,6 +163,26 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _devices(args: argparse.Namespace) -> int:
+    import glob
+    import json
+
+    from ._core import v4l2_devices
+
+    found = v4l2_devices(sorted(glob.glob("/dev/video*"), key=lambda p: (len(p), p)))
+    if args.json:
+        print(json.dumps({"v4l2": found}))
+        return 0
+    if not found:
+        print("no V4L2 capture devices (/dev/video*)")
+    for d in found:
+        print(f"{d['path']}: {d['card']} ({d['driver']}, {d['bus']})")
+        for f in d["formats"]:
+            sizes = " ".join(f"{w}x{h}" for w, h in f["sizes"]) or "(sizes not listed)"
+            print(f"  {f['fourcc']:4s} {f['description']}: {sizes}")
+    return 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     from .bench import bench_main
 
@@ -290,6 +310,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--int8", action="store_true", help="also score the int8 encoder of packages that have one")
     ev.add_argument("--json", action="store_true", help="one JSON object on stdout")
     ev.set_defaults(func=_eval)
+
+    dv = sub.add_parser("devices", help="the V4L2 cameras on this machine and what they offer")
+    dv.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    dv.set_defaults(func=_devices)
 
     be = sub.add_parser("bench", help="rate, latency, overhead vs bare ONNX Runtime and a Python peer; paper-size "
                                       "encoder (docs/performance.md)")

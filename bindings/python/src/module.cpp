@@ -403,6 +403,28 @@ NB_MODULE(_core, m) {
       .def_prop_ro("model_name", [](const Tracker& t) { return t.manifest().name; })
       .def_prop_ro("model_trained", [](const Tracker& t) { return t.manifest().trained; });
 
+  m.def("v4l2_devices", [](const std::vector<std::string>& paths) {
+        nb::list out;
+        for (const auto& d : list_v4l2_devices(paths)) {
+          nb::dict item;
+          item["path"] = d.path;
+          item["card"] = d.card;
+          item["driver"] = d.driver;
+          item["bus"] = d.bus;
+          nb::list formats;
+          for (const auto& f : d.formats) {
+            nb::dict fd;
+            fd["fourcc"] = f.fourcc;
+            fd["description"] = f.description;
+            fd["sizes"] = f.sizes;
+            formats.append(fd);
+          }
+          item["formats"] = formats;
+          out.append(item);
+        }
+        return out;
+      }, "paths"_a, "The streaming V4L2 capture devices among `paths`, with their formats and frame sizes.");
+
   nb::class_<HeadsetCalibration>(m, "HeadsetCalibration", "A headset calibration file as the SDK reads it (docs/calibration.md).")
       .def_static("load", &HeadsetCalibration::load, "path"_a)
       .def_ro("headset_id", &HeadsetCalibration::headset_id)

@@ -34,6 +34,25 @@ class V4l2Device {
 /// The real thing: open(2), ioctl(2), mmap(2), poll(2).
 std::shared_ptr<V4l2Device> system_v4l2();
 
+/// @brief What a V4L2 capture device offers (`hmdtrack devices`).
+struct V4l2DeviceInfo {
+  std::string path;
+  std::string card;    ///< the device's name
+  std::string driver;
+  std::string bus;
+  struct Format {
+    std::string fourcc;                         ///< e.g. GREY, Y16, YUYV, MJPG
+    std::string description;
+    std::vector<std::pair<int, int>> sizes;     ///< discrete frame sizes (empty: stepwise or none listed)
+  };
+  std::vector<Format> formats;
+};
+
+/// The streaming capture devices among `paths` (those that cannot be opened or are not capture
+/// devices are left out).
+std::vector<V4l2DeviceInfo> list_v4l2_devices(const std::vector<std::string>& paths,
+                                              const std::shared_ptr<V4l2Device>& device = system_v4l2());
+
 /// @brief One camera to open.
 struct V4l2Camera {
   std::string device;                    ///< e.g. /dev/video0

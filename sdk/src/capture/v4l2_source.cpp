@@ -62,6 +62,46 @@ std::string why(int err) { return std::strerror(err); }
 
 std::shared_ptr<V4l2Device> system_v4l2() { return std::make_shared<SystemV4l2>(); }
 
+std::vector<V4l2DeviceInfo> list_v4l2_devices(const std::vector<std::string>& paths,
+                                              const std::shared_ptr<V4l2Device>& dev) {
+  std::vector<V4l2DeviceInfo> out;
+  for (const std::string& path : paths) {
+    const int fd = dev->open(path);
+    if (fd < 0) continue;
+    v4l2_capability cap{};
+    if (dev->ioctl(fd, VIDIOC_QUERYCAP, &cap) == 0) {
+      const std::uint32_t caps = (cap.capabilities & V4L2_CAP_DEVICE_CAPS) ? cap.device_caps : cap.capabilities;
+      if ((caps & V4L2_CAP_VIDEO_CAPTURE) && (caps & V4L2_CAP_STREAMING)) {
+        V4l2DeviceInfo info;
+        info.path = path;
+        info.card = reinterpret_cast<const char*>(cap.card);
+        info.driver = reinterpret_cast<const char*>(cap.driver);
+        info.bus = reinterpret_cast<const char*>(cap.bus_info);
+        for (std::uint32_t i = 0; i < 64; ++i) {
+          v4l2_fmtdesc fd_desc{};
+          fd_desc.index = i;
+          fd_desc.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+          if (dev->ioctl(fd, VIDIOC_ENUM_FMT, &fd_desc) < 0) break;
+          V4l2DeviceInfo::Format f;
+          f.fourcc = fourcc_name(fd_desc.pixelformat);
+          f.description = reinterpret_cast<const char*>(fd_desc.description);
+          for (std::uint32_t k = 0; k < 64; ++k) {
+            v4l2_frmsizeenum size{};
+            size.index = k;
+            size.pixel_format = fd_desc.pixelformat;
+            if (dev->ioctl(fd, VIDIOC_ENUM_FRAMESIZES, &size) < 0 || size.type != V4L2_FRMSIZE_TYPE_DISCRETE) break;
+            f.sizes.emplace_back(static_cast<int>(size.discrete.width), static_cast<int>(size.discrete.height));
+          }
+          info.formats.push_back(std::move(f));
+        }
+        out.push_back(std::move(info));
+      }
+    }
+    dev->close(fd);
+  }
+  return out;
+}
+
 struct V4l2Source::Stream {
   struct Buffer {
     Stream* stream = nullptr;
