@@ -76,7 +76,21 @@ struct LiveTracker::Impl {
   std::atomic<bool> stopping{false};
   std::atomic<bool> finished{false};
   std::atomic<std::uint64_t> frames_in{0};
-  std::exception_ptr failure;
+  mutable std::mutex failure_mutex;
+  std::exception_ptr failure;  // the pipeline's error, for the caller's thread (guarded by failure_mutex)
+
+  void fail(std::exception_ptr e) {
+    std::lock_guard<std::mutex> lock(failure_mutex);
+    if (!failure) failure = std::move(e);
+  }
+  void rethrow_failure() const {
+    std::exception_ptr e;
+    {
+      std::lock_guard<std::mutex> lock(failure_mutex);
+      e = failure;
+    }
+    if (e) std::rethrow_exception(e);
+  }
 
   mutable std::mutex latest_mutex;
   LiveResult latest;
@@ -133,7 +147,7 @@ struct LiveTracker::Impl {
         accept(std::move(*frame));
       }
     } catch (...) {
-      failure = std::current_exception();
+      fail(std::current_exception());
     }
     {
       std::lock_guard<std::mutex> lock(stats_mutex);
@@ -252,14 +266,14 @@ void LiveTracker::stop() {
 }
 
 bool LiveTracker::finished() const {
-  if (impl_->failure) std::rethrow_exception(impl_->failure);
+  impl_->rethrow_failure();
   return impl_->finished.load();
 }
 
 bool LiveTracker::next(LiveResult& out, std::chrono::nanoseconds timeout) {
   auto r = impl_->results.pop(timeout);
   if (!r) {
-    if (impl_->failure) std::rethrow_exception(impl_->failure);
+    impl_->rethrow_failure();
     return false;
   }
   out = *r;
