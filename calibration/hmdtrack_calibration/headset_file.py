@@ -35,7 +35,7 @@ import yaml
 
 from .errors import CalibrationError
 from .geometry import CameraModel, inv
-from .rigfile import _camera, _numbers, _transform
+from .rigfile import _camera, _numbers, _transform, read_yaml
 
 FORMAT = "hmdtrack-headset-calibration"
 VERSION = 1
@@ -138,12 +138,7 @@ def write_headset_calibration(path: str | Path, cal: HeadsetCalibration) -> None
 
 def read_headset_calibration(path: str | Path) -> HeadsetCalibration:
     path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise CalibrationError(f"{path}: cannot read the headset calibration ({e.strerror})") from None
-    except (yaml.YAMLError, UnicodeDecodeError) as e:
-        raise CalibrationError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+    doc = read_yaml(path, "headset calibration")
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise CalibrationError(f"{path}: format: expected '{FORMAT}'")
     if doc.get("version") != VERSION:

@@ -67,6 +67,13 @@ method <b>{html.escape(cal.method or result.method)}</b>, {len(session.instants)
     return out / "index.html"
 
 
+def _save(fig, out: Path, name: str) -> str:
+    fig.tight_layout()
+    fig.savefig(out / name, dpi=90)
+    plt.close(fig)
+    return name
+
+
 def _residuals(result, camera):
     r = [o.residual[o.inlier] for o in result.observations if o.camera == camera]
     return np.concatenate(r) if r else np.zeros((0, 2))
@@ -89,10 +96,7 @@ def _per_view(out, session, result, roles) -> str:
         ax.set_ylabel(f"{cam}\nRMS (px)")
         ax.legend(loc="upper right", fontsize=7)
     axes[-1, 0].set_xlabel("instant")
-    fig.tight_layout()
-    fig.savefig(out / "residuals_per_view.png", dpi=90)
-    plt.close(fig)
-    return "residuals_per_view.png"
+    return _save(fig, out, "residuals_per_view.png")
 
 
 def _histograms(out, session, result, roles) -> str:
@@ -105,10 +109,7 @@ def _histograms(out, session, result, roles) -> str:
     ax.set_xlabel("corner residual (px)")
     ax.set_ylabel("corners")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "residual_histogram.png", dpi=90)
-    plt.close(fig)
-    return "residual_histogram.png"
+    return _save(fig, out, "residual_histogram.png")
 
 
 def _coverage(out, session, result, role, cal) -> str:
@@ -129,11 +130,7 @@ def _coverage(out, session, result, role, cal) -> str:
     crop = cal.cameras[role].crop
     ax.add_patch(plt.Rectangle((crop.x, crop.y), crop.width, crop.height, fill=False, ec="tab:orange", lw=1.5))
     ax.set_title(f"{role}: corners (green), outliers (red), residuals (blue), crop (orange)", fontsize=8)
-    fig.tight_layout()
-    name = f"coverage_{role}.png"
-    fig.savefig(out / name, dpi=90)
-    plt.close(fig)
-    return name
+    return _save(fig, out, f"coverage_{role}.png")
 
 
 def _frustum(ax, T, size, color, label=None):
@@ -170,8 +167,5 @@ def _poses(out, session, cal, result) -> str:
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "poses_3d.png", dpi=90)
-    plt.close(fig)
-    return "poses_3d.png"
+    return _save(fig, out, "poses_3d.png")
 

@@ -87,15 +87,20 @@ def _camera(entry, where: str, pose_key: str) -> tuple[CameraModel, np.ndarray |
     return CameraModel.from_intrinsics(width, height, intr, dist), pose
 
 
+def read_yaml(path: Path, what: str):
+    """A YAML file's document; errors name the file and say what it was read as."""
+    try:
+        return yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise CalibrationError(f"{path}: cannot read the {what} ({e.strerror})") from None
+    except (yaml.YAMLError, UnicodeDecodeError) as e:
+        raise CalibrationError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+
+
 def load_rig(path: str | Path) -> dict[str, RigCamera]:
     """A rig file in the project's format or Kalibr's camchain format."""
     path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise CalibrationError(f"{path}: cannot read the rig calibration ({e.strerror})") from None
-    except (yaml.YAMLError, UnicodeDecodeError) as e:
-        raise CalibrationError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+    doc = read_yaml(path, "rig calibration")
     if not isinstance(doc, dict) or not doc:
         raise CalibrationError(f"{path}: expected a mapping (format: {FORMAT}, or a Kalibr camchain)")
     if doc.get("format") == FORMAT:

@@ -99,9 +99,23 @@ def rasterize(model: CameraModel, T_cam_X: np.ndarray, mesh: Mesh) -> Raster:
     return Raster(triangle.reshape(H, W), bary.reshape(H, W, 3), depth.reshape(H, W))
 
 
-def render_view(mesh: Mesh, model: CameraModel, T_rig_cam: np.ndarray,
-                rig: list[tuple[CameraModel, np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
-    """One synthetic view: (image float32 [H, W], valid mask). rig: (model, T_rig_cam, image) per camera."""
+@dataclass
+class RigView:
+    """One rig camera at one instant: its calibration, its image and its z-buffer of the mesh (made
+    once per instant, shared by every headset camera rendered from it)."""
+    model: CameraModel
+    T_rig_cam: np.ndarray
+    image: np.ndarray
+    depth: np.ndarray
+
+    @classmethod
+    def of(cls, model: CameraModel, T_rig_cam: np.ndarray, image: np.ndarray, mesh: Mesh) -> RigView:
+        return cls(model, T_rig_cam, image, rasterize(model, inv(T_rig_cam), mesh).depth)
+
+
+def render_view(mesh: Mesh, model: CameraModel, T_rig_cam: np.ndarray, rig: list[RigView]
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """One synthetic view: (image float32 [H, W], valid mask)."""
     r = rasterize(model, inv(T_rig_cam), mesh)
     hit = r.triangle >= 0
     tri = mesh.faces[r.triangle[hit]]
@@ -114,8 +128,8 @@ def render_view(mesh: Mesh, model: CameraModel, T_rig_cam: np.ndarray,
     normal *= np.sign((normal * to_cam).sum(1, keepdims=True))                # towards the headset camera
     best = np.full(len(P), -np.inf)
     value = np.zeros(len(P), np.float32)
-    for rig_model, T_rig_r, image in rig:
-        zbuf = rasterize(rig_model, inv(T_rig_r), mesh).depth
+    for view in rig:
+        rig_model, T_rig_r, image, zbuf = view.model, view.T_rig_cam, view.image, view.depth
         T_r_rig = inv(T_rig_r)
         p_r = P @ T_r_rig[:3, :3].T + T_r_rig[:3, 3]
         ok = p_r[:, 2] > 1e-4
@@ -210,7 +224,7 @@ def render_synthetic(args) -> Path:
             cam_ids[role] = writer.add_camera(ci)
         for k, t, rows in tqdm(jobs, desc="render-synthetic", unit="instant", file=sys.stderr):
             mesh = read_ply(mesh_dir / f"{t}.ply")
-            rig_views = [(cam.model, cam.T_rig_cam, reader.read_image(index[n], rows[n]))
+            rig_views = [RigView.of(cam.model, cam.T_rig_cam, reader.read_image(index[n], rows[n]), mesh)
                          for n, cam in rig.items() if n in rows]
             for role in roles:
                 c = cal.cameras[role]

@@ -417,7 +417,7 @@ def test_render_synthetic_reproduces_the_simulators_synthetic_view(tmp_path):
     # Each camera's exposure is its own (auto-exposure per camera), so intensities are compared after
     # one gain fit per image. Measured: correlation 0.87 (mouth), 0.60-0.65 (eyes: a mesh from the rig
     # cannot hold the lid shell and the eyeball seen through the opening at once); median difference
-    # 6-10 DN of 255.
+    # 5.6-9.4 DN of 255 (mean 8.0-12.6), measured with these settings.
     floor = {"mouth": 0.8, "eye_left": 0.5, "eye_right": 0.5}
     for i, cam in enumerate(rendered.cameras):
         j = simulated.camera_for_role(cam.role)
@@ -457,4 +457,4 @@ def test_ply_meshes_round_trip_and_refuse_bad_files(tmp_path):
         (tmp_path / "bad.ply").write_bytes(blob)
         with pytest.raises(Error, match="bad.ply"):
             read_ply(tmp_path / "bad.ply")
-        assert name
+        print(name, "refused")

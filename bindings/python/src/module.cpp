@@ -114,6 +114,41 @@ std::map<CameraRole, CropBox> crops_arg(const std::map<std::string, std::array<i
   return out;
 }
 
+/// Crop boxes from `crops` or from a headset calibration file (not both).
+std::map<CameraRole, CropBox> crops_or_calibration(const std::map<std::string, std::array<int, 4>>& crops,
+                                                   const std::optional<std::filesystem::path>& calibration) {
+  if (!calibration) return crops_arg(crops);
+  if (!crops.empty()) throw Error("give crops or a calibration file, not both");
+  return HeadsetCalibration::load(*calibration).crops();
+}
+
+/// A camera described by a dict of strings: role, width, height[, format, rate_hz].
+SourceCamera camera_arg(const std::map<std::string, std::string>& c, const char* what) {
+  auto field = [&](const char* k) -> const std::string& {
+    auto it = c.find(k);
+    if (it == c.end()) throw Error(std::string(what) + " camera: missing '" + k + "'");
+    return it->second;
+  };
+  SourceCamera s;
+  s.role = headset_role_arg(field("role"));
+  s.width = std::stoi(field("width"));
+  s.height = std::stoi(field("height"));
+  s.format = c.count("format") ? format_arg(c.at("format")) : PixelFormat::gray8;
+  s.rate_hz = c.count("rate_hz") ? std::stod(c.at("rate_hz")) : 90.0;
+  return s;
+}
+
+/// A live tracker over `source` with the optional OSC and CSV sinks, made with the GIL released.
+LiveTracker* make_live(std::unique_ptr<FrameSource> source, const std::filesystem::path& model,
+                       const LiveTrackerOptions& options, const std::optional<std::pair<std::string, int>>& osc,
+                       const std::optional<std::filesystem::path>& csv) {
+  nb::gil_scoped_release release;
+  auto t = std::make_unique<LiveTracker>(std::move(source), model, options);
+  if (osc) t->add_sink(std::make_shared<OscSender>(osc->first, osc->second));
+  if (csv) t->add_sink(std::make_shared<CsvSink>(*csv));
+  return t.release();
+}
+
 using Tensor = nb::ndarray<const float, nb::device::cpu, nb::c_contig>;
 
 // Numpy arrays lent to the pipeline (zero-copy push): the pipeline thread must not touch Python when
@@ -314,11 +349,7 @@ NB_MODULE(_core, m) {
             for (bool s : seen) {
               if (!s) throw Error("HeadsetFrames: `inputs` needs one entry per role: mouth, eye_left, eye_right");
             }
-            auto c = crops_arg(crops);
-            if (calibration) {
-              if (!crops.empty()) throw Error("give crops or a calibration file, not both");
-              c = HeadsetCalibration::load(*calibration).crops();
-            }
+            const auto c = crops_or_calibration(crops, calibration);
             nb::gil_scoped_release release;
             new (self) HeadsetFrameReader(recording, specs, c);
           }, "recording"_a, "inputs"_a, "crops"_a = std::map<std::string, std::array<int, 4>>{},
@@ -370,11 +401,7 @@ NB_MODULE(_core, m) {
                           std::optional<std::filesystem::path> calibration) {
             TrackerOptions options;
             options.encoder = {threads, int8};
-            options.crops = crops_arg(crops);
-            if (calibration) {
-              if (!crops.empty()) throw Error("give crops or a calibration file, not both");
-              options.crops = HeadsetCalibration::load(*calibration).crops();
-            }
+            options.crops = crops_or_calibration(crops, calibration);
             nb::gil_scoped_release release;
             new (self) Tracker(recording, model, options);
           }, "recording"_a, "model"_a, "intra_op_threads"_a = 0, "int8"_a = false,
@@ -492,22 +519,11 @@ NB_MODULE(_core, m) {
             LiveTrackerOptions options;
             // Live, ONNX Runtime's threads sleep between frames and leave the cores to capture.
             options.encoder = {threads, int8, provider, /*spin=*/!realtime};
-            options.crops = crops_arg(crops);
-            if (calibration) {
-              if (!crops.empty()) throw Error("give crops or a calibration file, not both");
-              options.crops = HeadsetCalibration::load(*calibration).crops();
-            }
+            options.crops = crops_or_calibration(crops, calibration);
             // Deterministic replay never drops: the queue holds the source back instead.
             options.capture_policy = realtime ? DropPolicy::drop_oldest : DropPolicy::block;
             if (!realtime) options.sync_queue = 16;
-            std::unique_ptr<LiveTracker> t;
-            {
-              nb::gil_scoped_release release;
-              t = std::make_unique<LiveTracker>(std::make_unique<ReplaySource>(recording, replay), model, options);
-              if (osc) t->add_sink(std::make_shared<OscSender>(osc->first, osc->second));
-              if (csv) t->add_sink(std::make_shared<CsvSink>(*csv));
-            }
-            return t.release();
+            return make_live(std::make_unique<ReplaySource>(recording, replay), model, options, osc, csv);
           }, "recording"_a, "model"_a, "realtime"_a = false, "speed"_a = 1.0, "loop"_a = false,
           "intra_op_threads"_a = 0, "int8"_a = false, "crops"_a = std::map<std::string, std::array<int, 4>>{},
           "osc"_a = nb::none(), "csv"_a = nb::none(), "calibration"_a = nb::none(), "preload"_a = false, "provider"_a = "cpu",
@@ -519,32 +535,23 @@ NB_MODULE(_core, m) {
                              const std::string& provider) {
             std::vector<V4l2Camera> cams;
             for (const auto& c : cameras) {
+              const SourceCamera s = camera_arg(c, "v4l2");
               V4l2Camera v;
-              auto field = [&](const char* k) -> const std::string& {
-                auto it = c.find(k);
-                if (it == c.end()) throw Error(std::string("v4l2 camera: missing '") + k + "'");
-                return it->second;
-              };
-              v.device = field("device");
-              v.role = headset_role_arg(field("role"));
-              v.width = std::stoi(field("width"));
-              v.height = std::stoi(field("height"));
-              v.format = c.count("format") ? format_arg(c.at("format")) : PixelFormat::gray8;
-              v.rate_hz = c.count("rate_hz") ? std::stod(c.at("rate_hz")) : 90.0;
+              auto device = c.find("device");
+              if (device == c.end()) throw Error("v4l2 camera: missing 'device'");
+              v.device = device->second;
+              v.role = s.role;
+              v.width = s.width;
+              v.height = s.height;
+              v.format = s.format;
+              v.rate_hz = s.rate_hz;
               if (c.count("exposure")) v.exposure = std::stoi(c.at("exposure"));
               cams.push_back(v);
             }
             LiveTrackerOptions options;
             options.encoder = {threads, int8, provider, /*spin=*/false};
-            if (calibration) options.crops = HeadsetCalibration::load(*calibration).crops();
-            std::unique_ptr<LiveTracker> t;
-            {
-              nb::gil_scoped_release release;
-              t = std::make_unique<LiveTracker>(std::make_unique<V4l2Source>(cams), model, options);
-              if (osc) t->add_sink(std::make_shared<OscSender>(osc->first, osc->second));
-              if (csv) t->add_sink(std::make_shared<CsvSink>(*csv));
-            }
-            return t.release();
+            options.crops = crops_or_calibration({}, calibration);
+            return make_live(std::make_unique<V4l2Source>(cams), model, options, osc, csv);
           }, "cameras"_a, "model"_a, "intra_op_threads"_a = 0, "int8"_a = false, "osc"_a = nb::none(),
           "csv"_a = nb::none(), "calibration"_a = nb::none(), "provider"_a = "cpu", nb::rv_policy::take_ownership,
           "A live tracker on V4L2 cameras: cameras = [{'device': '/dev/video0', 'role': 'mouth', 'width': '400', "
@@ -554,32 +561,12 @@ NB_MODULE(_core, m) {
                                     std::optional<std::pair<std::string, int>> osc, std::optional<std::filesystem::path> csv,
                                     std::optional<std::filesystem::path> calibration, const std::string& provider) {
             std::vector<SourceCamera> cams;
-            for (const auto& c : cameras) {
-              SourceCamera s;
-              auto field = [&](const char* k) -> const std::string& {
-                auto it = c.find(k);
-                if (it == c.end()) throw Error(std::string("push camera: missing '") + k + "'");
-                return it->second;
-              };
-              s.role = headset_role_arg(field("role"));
-              s.width = std::stoi(field("width"));
-              s.height = std::stoi(field("height"));
-              s.format = c.count("format") ? format_arg(c.at("format")) : PixelFormat::gray8;
-              s.rate_hz = c.count("rate_hz") ? std::stod(c.at("rate_hz")) : 90.0;
-              cams.push_back(s);
-            }
+            for (const auto& c : cameras) cams.push_back(camera_arg(c, "push"));
             LiveTrackerOptions options;
             options.encoder = {threads, int8, provider, /*spin=*/!realtime};
             options.capture_policy = realtime ? DropPolicy::drop_oldest : DropPolicy::block;
-            if (calibration) options.crops = HeadsetCalibration::load(*calibration).crops();
-            std::unique_ptr<LiveTracker> t;
-            {
-              nb::gil_scoped_release release;
-              t = std::make_unique<LiveTracker>(std::make_unique<PushSource>(cams), model, options);
-              if (osc) t->add_sink(std::make_shared<OscSender>(osc->first, osc->second));
-              if (csv) t->add_sink(std::make_shared<CsvSink>(*csv));
-            }
-            return t.release();
+            options.crops = crops_or_calibration({}, calibration);
+            return make_live(std::make_unique<PushSource>(cams), model, options, osc, csv);
           }, "cameras"_a, "model"_a, "intra_op_threads"_a = 0, "int8"_a = false, "realtime"_a = true,
           "osc"_a = nb::none(), "csv"_a = nb::none(), "calibration"_a = nb::none(), "provider"_a = "cpu",
           nb::rv_policy::take_ownership,
