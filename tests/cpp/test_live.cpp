@@ -86,6 +86,39 @@ TEST(FramePool, LentMemoryIsReleasedByItsOwner) {
   EXPECT_EQ(released, 1);
 }
 
+TEST(FramePool, LendsRecordsWithoutAllocating) {
+  FramePool records(2, 0);
+  int released = 0;
+  auto release = [](void* ctx) { ++*static_cast<int*>(ctx); };
+  std::uint8_t pixels[4] = {1, 2, 3, 4};
+  Frame f;
+  f.width = 4;
+  f.height = 1;
+  f.stride = 4;
+  f.data = pixels;
+  f.sequence = 7;
+  FrameRef a = records.lend(f, release, &released);
+  FrameRef b = records.lend(f, release, &released);
+  ASSERT_TRUE(a && b);
+  EXPECT_EQ(a->data, pixels);
+  EXPECT_EQ(a->sequence, 7u);
+  EXPECT_EQ(a.mutable_data(), nullptr);  // lent memory is not the pool's to write
+  // No record free: the lender gets its memory back at once and nothing is delivered.
+  EXPECT_FALSE(records.lend(f, release, &released));
+  EXPECT_EQ(released, 1);
+  EXPECT_EQ(records.exhausted(), 1u);
+  FrameRef copy = a;
+  a.reset();
+  EXPECT_EQ(released, 1);
+  copy.reset();  // the last reference: released, and the record is free again
+  EXPECT_EQ(released, 2);
+  EXPECT_EQ(records.in_use(), 1u);
+  FrameRef c = records.acquire();  // a reused record carries no stale release
+  ASSERT_TRUE(c);
+  c.reset();
+  EXPECT_EQ(released, 2);
+}
+
 TEST(BoundedQueue, DropPoliciesCountWhatTheyDrop) {
   BoundedQueue<int> oldest(2, DropPolicy::drop_oldest);
   for (int i = 0; i < 5; ++i) oldest.push(i);
@@ -183,11 +216,26 @@ TEST(LiveTracker, PushedFramesAndNoAllocationPerFrame) {
   std::atomic<int> callbacks{0};
   live.on_result([&](const LiveResult&) { ++callbacks; });
   live.start();
+  std::atomic<int> released{0};
   auto push_set = [&](int k) {
     const Timestamp t = 1'000'000'000 + static_cast<Timestamp>(k) * 11'111'111;
     for (CameraRole role : kHeadsetRoles) {
       const Image& im = images[static_cast<std::size_t>(role)];
-      ASSERT_TRUE(push->push(role, im.data(), static_cast<int>(im.stride()), t));
+      if (role != CameraRole::mouth) {
+        ASSERT_TRUE(push->push(role, im.data(), static_cast<int>(im.stride()), t));
+        continue;
+      }
+      // The mouth camera's frames are lent (zero-copy, as V4L2's mmap buffers and numpy arrays are).
+      const SourceCamera& c = cams[0].role == role ? cams[0] : cams[1].role == role ? cams[1] : cams[2];
+      Frame f;
+      f.role = role;
+      f.format = c.format;
+      f.width = c.width;
+      f.height = c.height;
+      f.stride = static_cast<int>(im.stride());
+      f.data = im.data();
+      f.device_ns = t;
+      ASSERT_TRUE(push->push_lent(f, [](void* n) { ++*static_cast<std::atomic<int>*>(n); }, &released));
     }
   };
   LiveResult r;
@@ -217,6 +265,7 @@ TEST(LiveTracker, PushedFramesAndNoAllocationPerFrame) {
                            << ", of which ONNX Runtime's 40 runs account for " << ort;
   EXPECT_EQ(r.sequence, 59u);
   EXPECT_EQ(callbacks.load(), 60);
+  EXPECT_GE(released.load(), 59);  // every lent frame handed back (the newest may still be held)
   LiveResult newest;
   ASSERT_TRUE(live.latest(newest));
   EXPECT_EQ(newest.sequence, 59u);

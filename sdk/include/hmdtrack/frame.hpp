@@ -60,8 +60,8 @@ class FrameRef {
 };
 
 /// Wraps memory the caller owns as a frame: `release(context)` runs when the last reference goes.
-/// Allocates the small record (this is for sources whose memory is already pooled, like V4L2's
-/// mmap buffers or a numpy array kept alive by Python; see FramePool for the allocation-free path).
+/// Allocates the small record; sources on the hot path lend through a FramePool instead
+/// (FramePool::lend), which does not.
 FrameRef lend_frame(const Frame& frame, void (*release)(void* context), void* context);
 
 /// @brief A fixed set of frame buffers of one maximum size. acquire() hands out a free one or nothing
@@ -69,6 +69,7 @@ FrameRef lend_frame(const Frame& frame, void (*release)(void* context), void* co
 /// Thread-safe; the pool must outlive every reference it handed out (two-phase teardown).
 class FramePool {
  public:
+  /// `bytes_per_buffer` 0 makes a pool of records only, for lend().
   FramePool(std::size_t buffers, std::size_t bytes_per_buffer);
   ~FramePool();
   FramePool(const FramePool&) = delete;
@@ -76,6 +77,10 @@ class FramePool {
 
   /// A free buffer with its record reset, or an empty FrameRef when every buffer is in use.
   FrameRef acquire();
+  /// A free record wrapping memory the caller owns (a V4L2 mmap buffer, a numpy array):
+  /// `release(context)` runs when the last reference goes, and the record returns to the pool.
+  /// When every record is in use, release runs at once and the result is empty (counted as exhausted).
+  FrameRef lend(const Frame& frame, void (*release)(void* context), void* context);
   std::size_t capacity() const { return slots_.size(); }
   std::size_t bytes_per_buffer() const { return bytes_; }
   std::size_t in_use() const;

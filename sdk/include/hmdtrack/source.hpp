@@ -85,8 +85,8 @@ class ReplaySource : public FrameSource {
 };
 
 /// @brief Frames pushed by the integrator's own camera code (C++ here; Python through the bindings).
-/// push() copies into a pooled buffer (allocation-free); push_lent() takes memory the caller keeps
-/// alive until the release callback runs (zero-copy).
+/// push() copies into a pooled buffer; push_lent() takes memory the caller keeps alive until the
+/// release callback runs (zero-copy, in a pooled record). Neither allocates.
 class PushSource : public FrameSource {
  public:
   /// @param cameras  what will be pushed; push() refuses other roles, sizes or formats.
@@ -108,6 +108,7 @@ class PushSource : public FrameSource {
   const SourceCamera& camera(CameraRole role) const;
   std::vector<SourceCamera> cameras_;
   FramePool pool_;
+  FramePool lent_;  ///< records for push_lent(): as many as pool_ has buffers
   FrameSink sink_;
   std::atomic<bool> running_{false};
   std::atomic<std::uint64_t> delivered_{0};

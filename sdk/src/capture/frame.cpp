@@ -45,6 +45,7 @@ void FrameRef::reset() noexcept {
   // acq_rel: whoever drops the last reference sees every write made through the others.
   if (slot == nullptr || slot->refs.fetch_sub(1, std::memory_order_acq_rel) != 1) return;
   if (slot->pool != nullptr) {
+    if (slot->release != nullptr) std::exchange(slot->release, nullptr)(slot->context);
     slot->pool->give_back(slot);
   } else {
     if (slot->release != nullptr) slot->release(slot->context);
@@ -75,13 +76,13 @@ FrameRef lend_frame(const Frame& frame, void (*release)(void*), void* context) {
 
 FramePool::FramePool(std::size_t buffers, std::size_t bytes_per_buffer)
     : bytes_(bytes_per_buffer), memory_(buffers * bytes_per_buffer) {
-  if (buffers == 0 || bytes_per_buffer == 0) throw Error("FramePool: needs at least one buffer of at least one byte");
+  if (buffers == 0) throw Error("FramePool: needs at least one buffer");
   slots_.reserve(buffers);
   free_.reserve(buffers);
   for (std::size_t i = 0; i < buffers; ++i) {
     auto slot = std::make_unique<FrameRef::Slot>();
     slot->pool = this;
-    slot->buffer = memory_.data() + i * bytes_per_buffer;
+    slot->buffer = bytes_per_buffer > 0 ? memory_.data() + i * bytes_per_buffer : nullptr;
     free_.push_back(slot.get());
     slots_.push_back(std::move(slot));
   }
@@ -106,6 +107,18 @@ FrameRef FramePool::acquire() {
   slot->frame.data = slot->buffer;
   slot->refs.store(1, std::memory_order_relaxed);
   return FrameRef(slot);
+}
+
+FrameRef FramePool::lend(const Frame& frame, void (*release)(void*), void* context) {
+  FrameRef ref = acquire();
+  if (!ref) {
+    if (release != nullptr) release(context);
+    return ref;
+  }
+  ref.slot_->frame = frame;
+  ref.slot_->release = release;
+  ref.slot_->context = context;
+  return ref;
 }
 
 std::size_t FramePool::in_use() const {

@@ -16,7 +16,7 @@ std::size_t largest(const std::vector<SourceCamera>& cams) {
 }  // namespace
 
 PushSource::PushSource(std::vector<SourceCamera> cameras, std::size_t pool_buffers)
-    : cameras_(std::move(cameras)), pool_(pool_buffers, largest(cameras_)) {
+    : cameras_(std::move(cameras)), pool_(pool_buffers, largest(cameras_)), lent_(pool_buffers, 0) {
   for (const auto& c : cameras_) {
     if (c.width <= 0 || c.height <= 0) throw Error("PushSource: camera " + std::string(to_string(c.role)) + " has no size");
   }
@@ -33,7 +33,7 @@ void PushSource::start(FrameSink sink) {
 
 void PushSource::stop() { running_.store(false); }
 
-SourceStats PushSource::stats() const { return {delivered_.load(), pool_.exhausted(), 0, 0}; }
+SourceStats PushSource::stats() const { return {delivered_.load(), pool_.exhausted() + lent_.exhausted(), 0, 0}; }
 
 const SourceCamera& PushSource::camera(CameraRole role) const {
   for (const auto& c : cameras_) {
@@ -78,8 +78,12 @@ bool PushSource::push_lent(const Frame& frame, void (*release)(void*), void* con
                 "x" + std::to_string(frame.height) + " " + std::string(to_string(frame.format)) + ", declared " +
                 std::to_string(cam.width) + "x" + std::to_string(cam.height) + " " + std::string(to_string(cam.format)));
   }
-  FrameRef ref = lend_frame(frame, release, context);
-  if (!running_.load()) return false;  // ref's release runs here
+  if (!running_.load()) {
+    if (release != nullptr) release(context);
+    return false;
+  }
+  FrameRef ref = lent_.lend(frame, release, context);
+  if (!ref) return false;  // every record in use: released, and counted by the pool
   if (ref.header().host_ns == 0) ref.header().host_ns = monotonic_now();
   sink_(std::move(ref));
   delivered_.fetch_add(1);

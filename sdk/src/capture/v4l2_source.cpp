@@ -114,6 +114,9 @@ struct V4l2Source::Stream {
   int fd = -1;
   int stride = 0;
   std::vector<Buffer> buffers;
+  /// One record per mmap buffer: a buffer is out of the driver's queue at most once at a time, so a
+  /// record is always free for it, and lending allocates nothing.
+  std::unique_ptr<FramePool> records;
   std::thread thread;
   std::atomic<bool> streaming{false};
   std::atomic<std::uint64_t> delivered{0};
@@ -177,6 +180,7 @@ struct V4l2Source::Stream {
     if (xioctl(VIDIOC_REQBUFS, &req) < 0) fail("cannot get mmap buffers", errno);
     if (req.count < 2) throw Error(camera.device + ": the driver gave " + std::to_string(req.count) + " buffers (need 2)");
     buffers.resize(req.count);
+    records = std::make_unique<FramePool>(req.count, 0);
     for (std::uint32_t i = 0; i < req.count; ++i) {
       v4l2_buffer b{};
       b.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
@@ -229,7 +233,9 @@ struct V4l2Source::Stream {
         queue(b.index);  // a corrupt or short frame: give the buffer back, count nothing delivered
         continue;
       }
-      sink(lend_frame(f, &Stream::requeue, &buffers[b.index]));
+      FrameRef ref = records->lend(f, &Stream::requeue, &buffers[b.index]);
+      if (!ref) continue;  // cannot happen (a record per buffer); the buffer went back to the driver
+      sink(std::move(ref));
       delivered.fetch_add(1);
     }
   }
