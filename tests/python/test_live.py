@@ -174,3 +174,36 @@ def test_frames_pushed_from_numpy_give_the_replay_trackers_z(real_recording, def
     with pytest.raises(hmdtrack.Error, match="not a push source"):
         replay = hmdtrack.LiveTracker.replay(str(real_recording), str(default_model))
         replay.push("mouth", images[0], 1)
+
+
+def test_results_by_callback_come_in_order_on_a_thread_of_their_own(real_recording, default_model):
+    expected = [r.timestamp for r in hmdtrack.Tracker(str(real_recording), str(default_model))]
+    live = hmdtrack.LiveTracker.replay(str(real_recording), str(default_model))
+    got, threads = [], set()
+
+    def collect(r):
+        got.append((r.sequence, r.timestamp))
+        threads.add(threading.get_ident())
+
+    dispatcher = live.on_result(collect)
+    live.start()
+    assert dispatcher.join(30.0)
+    live.stop()
+    assert [t for _, t in got] == expected and [s for s, _ in got] == list(range(len(expected)))
+    assert threads and threading.get_ident() not in threads and dispatcher.delivered == len(expected)
+
+
+def test_a_callbacks_exception_reaches_the_caller(real_recording, default_model):
+    live = hmdtrack.LiveTracker.replay(str(real_recording), str(default_model))
+    calls = []
+
+    def broken(r):
+        calls.append(r.sequence)
+        raise ValueError("callback failed")
+
+    dispatcher = live.on_result(broken)
+    live.start()
+    with pytest.raises(ValueError, match="callback failed"):
+        dispatcher.join(30.0)
+    live.stop()  # the tracker stops cleanly although nobody took its results
+    assert calls == [0] and not dispatcher.running

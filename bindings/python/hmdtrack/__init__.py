@@ -24,6 +24,10 @@ from ._core import (
     version,
 )
 
+from .dispatch import ResultDispatcher, on_result
+
+LiveTracker.on_result = on_result  # results by callback, on a Python thread (hmdtrack.dispatch)
+
 __version__ = version()
 
 ROLES = ("mouth", "eye_left", "eye_right")
@@ -43,6 +47,7 @@ __all__ = [
     "RecordingInfo",
     "RecordingReader",
     "RecordingWriter",
+    "ResultDispatcher",
     "TrackResult",
     "Tracker",
     "__version__",
