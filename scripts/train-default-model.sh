@@ -4,36 +4,44 @@
 # encoder calibrated on real frames), and the evaluation on a fresh real recording. models/README.md
 # quotes what it printed. Usage: scripts/train-default-model.sh [OUT]   (default build/default-model)
 #
-# Training data seeds (no evaluation may reuse them): identities 0-5; synthetic seeds 1000-1005,
-# real seeds 2000-2005 (slip drawn from the seed). Evaluation: identity 9, seed 3000.
+# Training data (no evaluation may reuse these seeds or identities): identities 10-49, one synthetic
+# and one real recording each, 200 frames at 10 Hz (20 s of expressions; slip drawn from the seed):
+# synthetic seeds 1110-1149, real seeds 2110-2149. Many people for a short while each: with six people
+# the encoder learnt those six faces and missed a seventh (models/README.md). Evaluation: identity 9,
+# seed 3000, 600 real frames at 15 Hz.
 set -eu
 OUT=${1:-build/default-model}
 HM=${HMDTRACK:-.venv/bin/hmdtrack}
 STEPS=${STEPS:-6000}
-BASELINE_STEPS=${BASELINE_STEPS:-3000}
+BASELINE_STEPS=${BASELINE_STEPS:-6000}
+WIDTH=${WIDTH:-16}
+JOBS=${JOBS:-$(nproc)}
 mkdir -p "$OUT/data"
 start=$(date +%s)
-for k in 0 1 2 3 4 5; do
-  [ -d "$OUT/data/syn$k" ] || $HM simulate --out "$OUT/data/syn$k" --domain synthetic --frames 1200 \
-    --seed $((1000 + k)) --identity $k --size 128x128 --quiet
-  [ -d "$OUT/data/real$k" ] || $HM simulate --out "$OUT/data/real$k" --domain real --frames 1200 \
-    --seed $((2000 + k)) --identity $k --size 128x128 --quiet
-done
-[ -d "$OUT/data/eval-real" ] || $HM simulate --out "$OUT/data/eval-real" --domain real --frames 600 \
-  --seed 3000 --identity 9 --size 128x128 --quiet
+{
+  for k in $(seq 10 49); do
+    echo "$OUT/data/syn$k --domain synthetic --seed $((1100 + k)) --identity $k --frames 200 --fps 10"
+    echo "$OUT/data/real$k --domain real --seed $((2100 + k)) --identity $k --frames 200 --fps 10"
+  done
+  echo "$OUT/data/eval-real --domain real --seed 3000 --identity 9 --frames 600 --fps 15"
+} | while read -r dir args; do
+  # One process per recording, $JOBS at a time; a recording is complete once it has its final name.
+  [ -d "$dir" ] || echo "$dir $args"
+done | xargs -P "$JOBS" -L 1 sh -c 'rm -rf "$0.tmp" && '"$HM"' simulate --out "$0.tmp" "$@" --size 128x128 \
+  --workers 1 --quiet >/dev/null && mv "$0.tmp" "$0"'
 echo "data: $(( $(date +%s) - start )) s" >&2
-SYN="$OUT/data/syn0 $OUT/data/syn1 $OUT/data/syn2 $OUT/data/syn3 $OUT/data/syn4 $OUT/data/syn5"
-REAL="$OUT/data/real0 $OUT/data/real1 $OUT/data/real2 $OUT/data/real3 $OUT/data/real4 $OUT/data/real5"
+SYN=$(for k in $(seq 10 49); do printf '%s ' "$OUT/data/syn$k"; done)
+REAL=$(for k in $(seq 10 49); do printf '%s ' "$OUT/data/real$k"; done)
 # shellcheck disable=SC2086
-$HM train --real $REAL --synthetic $SYN --out "$OUT/vae" --steps "$STEPS" --batch 32 --lr 3e-4 --seed 0 \
-  --decoder-width 64 --checkpoint-every 500 --resume --quiet
+$HM train --real $REAL --synthetic $SYN --out "$OUT/vae" --steps "$STEPS" --batch 32 --lr 1e-3 --seed 0 \
+  --base-width "$WIDTH" --decoder-width 64 --checkpoint-every 500 --resume --quiet
 # shellcheck disable=SC2086
-$HM train --baseline --synthetic $SYN --out "$OUT/baseline" --steps "$BASELINE_STEPS" --batch 32 --lr 3e-4 \
-  --seed 0 --checkpoint-every 500 --resume --quiet
+$HM train --baseline --synthetic $SYN --out "$OUT/baseline" --steps "$BASELINE_STEPS" --batch 32 --lr 1e-3 \
+  --seed 0 --base-width "$WIDTH" --checkpoint-every 500 --resume --quiet
 echo "training: $(( $(date +%s) - start )) s" >&2
 rm -rf "$OUT/default" "$OUT/baseline-synthetic-only"
 $HM export "$OUT/vae/checkpoint.pt" --out "$OUT/default" --name default --int8 \
-  --calibration-recording "$OUT/data/real0"
+  --calibration-recording "$OUT/data/real10"
 $HM export "$OUT/baseline/checkpoint.pt" --out "$OUT/baseline-synthetic-only" --name baseline-synthetic-only
 $HM eval --model "$OUT/default" --model "$OUT/baseline-synthetic-only" --int8 --recording "$OUT/data/eval-real" --json
 echo "total: $(( $(date +%s) - start )) s" >&2

@@ -11,12 +11,15 @@ layers.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from hmdtrack import ROLES
 from torch import nn
 
 CONV_LAYERS = 8
 LEAKINESS = 0.2
+MODALITIES = ("synthetic", "real")  # the conditioning variable R of §5.1: 0 synthetic, 1 real
+PIXEL_STD_FLOOR = 0.05  # in normalized input units (≈ 6 DN of 255): a pixel that never varies is not amplified
 
 
 def conv_output_side(side: int, kernel_size: int, layers: int = CONV_LAYERS) -> int:
@@ -58,11 +61,27 @@ class Branch(nn.Module):
         return torch.flatten(self.layers(x), 1)
 
 
+def pixel_statistics(x: np.ndarray, floor: float = PIXEL_STD_FLOOR) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel mean and spread of images x [N, 1, H, W]: (mean [1, H, W], sqrt(var + floor²) [1, H, W])."""
+    x = np.asarray(x, dtype=np.float64)
+    return x.mean(axis=0).astype(np.float32), np.sqrt(x.var(axis=0) + floor * floor).astype(np.float32)
+
+
 class HeadsetEncoder(nn.Module):
     """E(H_t) -> (mu_y, log sigma_y). Inputs are [N, 1, H, W] float tensors, normalized as the package says.
 
     ``base_width=64, input_size=256, kernel_size=4`` is the paper's network (3.3 GFLOP per headset
     frame); smaller widths and inputs trade accuracy for speed and size.
+
+    Before the first convolution each image is standardized per pixel with the statistics of its
+    modality: x' = (x − mean_R(p)) / spread_R(p), measured on the training frames of that modality
+    (buffers, identity until `set_pixel_statistics`). The headset's near-field IR LEDs light the face
+    with a fixed hot spot that the capture rig's distant lights do not; it multiplies every real image
+    alike, so dividing by each modality's own per-pixel spread takes most of the photometric gap out
+    before any weight sees it, and the shared weights see the two modalities alike, which is what
+    §5.1's alignment rests on ("weight sharing across similar modalities tends to preserve
+    semantics"). It is a fixed input affine, not a normalization layer: nothing is learned or batched.
+    `forward` without R standardizes as real frames: the deployed encoder runs on the headset's.
     """
 
     def __init__(self, input_sizes: dict[str, tuple[int, int]] | None = None, base_width: int = 64,
@@ -78,6 +97,10 @@ class HeadsetEncoder(nn.Module):
         self.branches = nn.ModuleDict(
             {role: Branch(*self.input_sizes[role], base_width, kernel_size) for role in ROLES}
         )
+        for role in ROLES:
+            shape = (len(MODALITIES), 1, *self.input_sizes[role])
+            self.register_buffer(f"pixel_mean_{role}", torch.zeros(shape))
+            self.register_buffer(f"pixel_spread_{role}", torch.ones(shape))
         features = sum(b.out_features for b in self.branches.values())
         self.fc_mu = nn.Linear(features, latent_dim)
         self.fc_log_sigma = nn.Linear(features, latent_dim)
@@ -91,10 +114,30 @@ class HeadsetEncoder(nn.Module):
                 nn.init.kaiming_normal_(m.weight, a=LEAKINESS, nonlinearity="leaky_relu")
                 nn.init.zeros_(m.bias)
 
-    def forward(self, mouth: torch.Tensor, eye_left: torch.Tensor, eye_right: torch.Tensor):
-        h = torch.cat([self.branches["mouth"](mouth), self.branches["eye_left"](eye_left),
-                       self.branches["eye_right"](eye_right)], dim=1)
+    def set_pixel_statistics(self, role: str, modality: str, mean: np.ndarray, spread: np.ndarray) -> None:
+        """Sets the per-pixel standardization of one role's images of one modality ([1, H, W] each)."""
+        k = MODALITIES.index(modality)
+        with torch.no_grad():
+            getattr(self, f"pixel_mean_{role}")[k].copy_(torch.as_tensor(mean))
+            getattr(self, f"pixel_spread_{role}")[k].copy_(torch.as_tensor(spread))
+
+    def standardize(self, role: str, x: torch.Tensor, R: torch.Tensor | None = None) -> torch.Tensor:
+        """x' = (x − mean_R) / spread_R per pixel; R [N] (0 synthetic, 1 real), None: all real."""
+        mean, spread = getattr(self, f"pixel_mean_{role}"), getattr(self, f"pixel_spread_{role}")
+        if R is None:
+            return (x - mean[1:2]) / spread[1:2]
+        k = R.long().view(-1)
+        return (x - mean[k]) / spread[k]
+
+    def encode_standardized(self, H: dict[str, torch.Tensor]):
+        """(mu_y, log sigma_y) of already standardized images."""
+        h = torch.cat([self.branches[r](H[r]) for r in ROLES], dim=1)
         return self.fc_mu(h), self.fc_log_sigma(h)
+
+    def forward(self, mouth: torch.Tensor, eye_left: torch.Tensor, eye_right: torch.Tensor,
+                R: torch.Tensor | None = None):
+        H = {"mouth": mouth, "eye_left": eye_left, "eye_right": eye_right}
+        return self.encode_standardized({r: self.standardize(r, H[r], R) for r in ROLES})
 
     def config(self) -> dict:
         return {"input_sizes": {r: list(s) for r, s in self.input_sizes.items()}, "base_width": self.base_width,

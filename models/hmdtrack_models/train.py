@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from .data import ROLES, FrameSet, load_recordings
-from .encoder import HeadsetEncoder
+from .encoder import HeadsetEncoder, pixel_statistics
 from .vae import HeadsetDecoder, TrackingVAE, augment, loss_eq9
 
 CHECKPOINT = "checkpoint.pt"
@@ -101,6 +101,11 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
         z_syn = data.z[syn_idx].astype(np.float64)
         model.z_mean.copy_(torch.from_numpy(z_syn.mean(axis=0)))
         model.z_scale.copy_(torch.from_numpy(np.maximum(z_syn.std(axis=0), 1e-6)))
+    # Each modality's per-pixel statistics (HeadsetEncoder.standardize), measured before augmentation.
+    # The baseline never sees a real frame: it standardizes real frames as it does synthetic ones.
+    for role in ROLES:
+        for modality, idx in (("synthetic", syn_idx), ("real", real_idx if len(real_idx) else syn_idx)):
+            model.encoder.set_pixel_statistics(role, modality, *pixel_statistics(data.inputs[role][idx]))
     if resume and ckpt_path.exists():
         state = torch.load(ckpt_path, map_location=device)
         model.load_state_dict(state["model"])
@@ -141,7 +146,9 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
                 loss = (((z - out["z_hat"]) / out["z_scale"]) ** 2).sum() / z.shape[0]
                 parts = {"H": torch.tensor(0.0), "A": loss.detach(), "KL": torch.tensor(0.0)}
             else:
-                loss, parts = loss_eq9(H, trained(H, R, generator=g), z, synthetic=1 - R)
+                out = trained(H, R, generator=g)
+                # D reconstructs the images as the encoder sees them: standardized per pixel.
+                loss, parts = loss_eq9(out["H"], out, z, synthetic=1 - R)
             loss.backward()
             optimizer.step()
             step += 1

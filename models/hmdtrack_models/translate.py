@@ -36,10 +36,16 @@ def translate(checkpoint: str | Path, recording: str | Path, out: str | Path, fr
     pick = np.linspace(0, len(data) - 1, min(frames, len(data))).round().astype(int)
     H = {r: torch.from_numpy(data.inputs[r][pick]) for r in ROLES}
     R_own = torch.full((len(pick),), float(real))
+    enc = model.encoder
     with torch.no_grad():
-        mu, _ = model.encoder(*(H[r] for r in ROLES))
-        own = model.decoder(mu, R_own)
-        other = model.decoder(mu, 1 - R_own)
+        mu, _ = enc(*(H[r] for r in ROLES), R=R_own)
+        # D decodes standardized images (HeadsetEncoder.standardize): undone with the statistics of
+        # the modality decoded to, so the other modality's row shows its own light.
+        k_own, k_other = int(real), 1 - int(real)
+        undo = lambda images, k: {r: images[r] * getattr(enc, f"pixel_spread_{r}")[k]  # noqa: E731
+                                  + getattr(enc, f"pixel_mean_{r}")[k] for r in ROLES}
+        own = undo(model.decoder(mu, R_own), k_own)
+        other = undo(model.decoder(mu, 1 - R_own), k_other)
     norm = config.inputs()[0]
     mean, std = norm["mean"], norm["std"]
     rows = []

@@ -94,7 +94,9 @@ class TrackingVAE(nn.Module):
     synthetic training frames' per-dimension mean and standard deviation (buffers, set by training).
     The paper's z is the code of a VAE with a unit Gaussian prior, so roughly unit-variance per
     dimension; standardizing gives any z that scale, so that λ_A = 0.1 weighs it as the paper does.
-    `regressor()` folds the scaling into the package's (A, b).
+    `regressor()` folds the scaling into the package's (A, b). The encoder standardizes each image
+    per pixel with its modality's statistics (HeadsetEncoder.standardize); D reconstructs the
+    standardized images (`out["H"]`), the target of eq. 9's image term.
     """
 
     def __init__(self, encoder: HeadsetEncoder, decoder: HeadsetDecoder, z_dim: int = 256):
@@ -116,14 +118,15 @@ class TrackingVAE(nn.Module):
         """`generator` draws the reparameterization noise (training passes its per-step generator, so a
         resumed run draws what the uninterrupted one would have); `decode=False` skips D (the
         synthetic-only baseline has no decoder term)."""
-        mu, log_sigma = self.encoder(*(H[r] for r in ROLES))
+        H_std = {r: self.encoder.standardize(r, H[r], R) for r in ROLES}
+        mu, log_sigma = self.encoder.encode_standardized(H_std)
         if sample:  # reparameterization: y = mu + sigma * eps
             eps = torch.randn(mu.shape, generator=generator, dtype=mu.dtype).to(mu.device)
             y = mu + torch.exp(log_sigma) * eps
         else:
             y = mu
         H_hat = self.decoder(y, R) if decode else None
-        return {"H_hat": H_hat, "mu": mu, "log_sigma": log_sigma, "y": y, "z_hat": self.regress(y),
+        return {"H_hat": H_hat, "H": H_std, "mu": mu, "log_sigma": log_sigma, "y": y, "z_hat": self.regress(y),
                 "z_scale": self.z_scale}
 
 

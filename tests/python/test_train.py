@@ -105,10 +105,28 @@ def test_regressor_works_on_standardized_z(tmp_path, real_recording, synthetic_r
     torch.testing.assert_close(y @ A.T + b, expected)
 
 
+def test_training_measures_each_modalitys_pixel_statistics(tmp_path, real_recording, synthetic_recording):
+    cfg = config(tmp_path, real_recording, synthetic_recording, steps=1, lr=1e-12)
+    model, _, _ = load_checkpoint(train(cfg, progress=False))
+    spec = cfg.inputs()
+    for k, recording in enumerate((synthetic_recording, real_recording)):  # R = 0, 1
+        x = np.stack([f["inputs"]["mouth"] for f in hmdtrack.HeadsetFrames(str(recording), spec)])[:, None]
+        np.testing.assert_allclose(model.encoder.pixel_mean_mouth[k].numpy(), x.mean(axis=0), atol=1e-5)
+        np.testing.assert_allclose(model.encoder.pixel_spread_mouth[k].numpy(), np.sqrt(x.var(axis=0) + 0.05 ** 2),
+                                   atol=1e-5)
+    # The IR hot spot: the real images differ from the rendered ones by far more than the floor.
+    assert np.abs(model.encoder.pixel_mean_mouth[1] - model.encoder.pixel_mean_mouth[0]).mean() > 0.1
+
+
 def test_baseline_trains_without_real_frames(tmp_path, real_recording, synthetic_recording):
     cfg = config(tmp_path, real_recording, synthetic_recording, real=[], baseline=True, steps=2)
-    train(cfg, progress=False)
+    model, _, _ = load_checkpoint(train(cfg, progress=False))
     assert len(losses(tmp_path / "t")) == 2
+    # It has never seen a real frame: it standardizes them as it does its synthetic ones.
+    for role in hmdtrack.ROLES:
+        for name in ("pixel_mean_", "pixel_spread_"):
+            buf = getattr(model.encoder, name + role)
+            torch.testing.assert_close(buf[1], buf[0])
     with pytest.raises(ValueError, match="needs --real"):
         train(config(tmp_path, real_recording, synthetic_recording, "x", real=[]), progress=False)
 

@@ -8,7 +8,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from hmdtrack_models.encoder import ROLES, HeadsetEncoder  # noqa: E402
+from hmdtrack_models.encoder import ROLES, HeadsetEncoder, pixel_statistics  # noqa: E402
 from hmdtrack_models.vae import HeadsetDecoder, TrackingVAE, augment, decoder_channels, loss_eq9  # noqa: E402
 
 SMALL = {"mouth": (32, 48), "eye_left": (32, 32), "eye_right": (32, 32)}
@@ -119,3 +119,27 @@ def test_augmentation():
     ratio = p / (0.2 * 0.5 + 0.5)
     assert torch.allclose(ratio, ratio[:, :, :1, :1].expand_as(ratio), atol=1e-5)
     assert float((ratio - 1).abs().max()) <= 0.15 + 1e-6
+
+
+def test_pixel_standardization_per_modality():
+    x = np.array([[[[0.0, 1.0]]], [[[2.0, 1.0]]]], np.float32)  # two 1x2 images
+    mean, spread = pixel_statistics(x, floor=0.5)
+    np.testing.assert_allclose(mean, [[[1.0, 1.0]]])
+    np.testing.assert_allclose(spread, [[[np.sqrt(1.25), 0.5]]])  # var 1 and 0, floor 0.5
+    enc = HeadsetEncoder({r: (32, 32) for r in ROLES}, base_width=4, kernel_size=3)
+    for k, modality in enumerate(("synthetic", "real")):
+        for r in ROLES:
+            enc.set_pixel_statistics(r, modality, np.full((1, 32, 32), k + 1.0, np.float32),
+                                     np.full((1, 32, 32), 2.0 * (k + 1), np.float32))
+    x = torch.full((2, 1, 32, 32), 5.0)
+    R = torch.tensor([0.0, 1.0])
+    out = enc.standardize("mouth", x, R)
+    assert torch.allclose(out[0], torch.full((1, 32, 32), (5.0 - 1) / 2)) and torch.allclose(
+        out[1], torch.full((1, 32, 32), (5.0 - 2) / 4))
+    # Without R (the deployed encoder, and its ONNX export) frames are standardized as real.
+    assert torch.allclose(enc.standardize("mouth", x), out[1:].expand(2, -1, -1, -1))
+    H = {r: torch.randn(3, 1, 32, 32) for r in ROLES}
+    mu_real, _ = enc(*(H[r] for r in ROLES))
+    mu_r, _ = enc(*(H[r] for r in ROLES), R=torch.ones(3))
+    mu_s, _ = enc(*(H[r] for r in ROLES), R=torch.zeros(3))
+    assert torch.allclose(mu_real, mu_r) and not torch.allclose(mu_real, mu_s)
