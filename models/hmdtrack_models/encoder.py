@@ -19,7 +19,7 @@ from torch import nn
 CONV_LAYERS = 8
 LEAKINESS = 0.2
 MODALITIES = ("synthetic", "real")  # the conditioning variable R of §5.1: 0 synthetic, 1 real
-PIXEL_STD_FLOOR = 0.05  # in normalized input units (≈ 6 DN of 255): a pixel that never varies is not amplified
+PIXEL_STD_FLOOR = 0.1  # in normalized input units (≈ 13 DN of 255): a pixel that hardly varies is not amplified
 
 
 def conv_output_side(side: int, kernel_size: int, layers: int = CONV_LAYERS) -> int:

@@ -101,11 +101,23 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
         z_syn = data.z[syn_idx].astype(np.float64)
         model.z_mean.copy_(torch.from_numpy(z_syn.mean(axis=0)))
         model.z_scale.copy_(torch.from_numpy(np.maximum(z_syn.std(axis=0), 1e-6)))
-    # Each modality's per-pixel statistics (HeadsetEncoder.standardize), measured before augmentation.
-    # The baseline never sees a real frame: it standardizes real frames as it does synthetic ones.
+    # Each modality's per-pixel statistics (HeadsetEncoder.standardize), measured on its training
+    # frames as augmentation moves them (the encoder sees them moved in training, and the headset's
+    # slip moves them at run time: a pixel that is background in every frame as recorded is not in
+    # every frame as seen). The baseline never sees a real frame: it standardizes real ones as synthetic.
+    g_stats = torch.Generator().manual_seed(config.seed)
+
+    def statistics(x):
+        if config.augment:
+            x = np.concatenate([augment(torch.from_numpy(x[i:i + 1024]), g_stats).numpy()
+                                for i in range(0, len(x), 1024)])
+        return pixel_statistics(x)
+
     for role in ROLES:
-        for modality, idx in (("synthetic", syn_idx), ("real", real_idx if len(real_idx) else syn_idx)):
-            model.encoder.set_pixel_statistics(role, modality, *pixel_statistics(data.inputs[role][idx]))
+        synthetic = statistics(data.inputs[role][syn_idx])
+        model.encoder.set_pixel_statistics(role, "synthetic", *synthetic)
+        model.encoder.set_pixel_statistics(
+            role, "real", *(statistics(data.inputs[role][real_idx]) if len(real_idx) else synthetic))
     if resume and ckpt_path.exists():
         state = torch.load(ckpt_path, map_location=device)
         model.load_state_dict(state["model"])

@@ -106,14 +106,19 @@ def test_regressor_works_on_standardized_z(tmp_path, real_recording, synthetic_r
 
 
 def test_training_measures_each_modalitys_pixel_statistics(tmp_path, real_recording, synthetic_recording):
-    cfg = config(tmp_path, real_recording, synthetic_recording, steps=1, lr=1e-12)
+    # Without augmentation the statistics are those of the frames as recorded (with it, as it moves them).
+    cfg = config(tmp_path, real_recording, synthetic_recording, steps=1, lr=1e-12, augment=False)
     model, _, _ = load_checkpoint(train(cfg, progress=False))
+    moved, _, _ = load_checkpoint(train(config(tmp_path, real_recording, synthetic_recording, "moved", steps=1,
+                                               lr=1e-12), progress=False))
     spec = cfg.inputs()
     for k, recording in enumerate((synthetic_recording, real_recording)):  # R = 0, 1
         x = np.stack([f["inputs"]["mouth"] for f in hmdtrack.HeadsetFrames(str(recording), spec)])[:, None]
         np.testing.assert_allclose(model.encoder.pixel_mean_mouth[k].numpy(), x.mean(axis=0), atol=1e-5)
-        np.testing.assert_allclose(model.encoder.pixel_spread_mouth[k].numpy(), np.sqrt(x.var(axis=0) + 0.05 ** 2),
+        np.testing.assert_allclose(model.encoder.pixel_spread_mouth[k].numpy(), np.sqrt(x.var(axis=0) + 0.1 ** 2),
                                    atol=1e-5)
+        # Moved frames spread more: pixels at the face's edge are face in some and background in others.
+        assert float(moved.encoder.pixel_spread_mouth[k].mean()) > float(model.encoder.pixel_spread_mouth[k].mean())
     # The IR hot spot: the real images differ from the rendered ones by far more than the floor.
     assert np.abs(model.encoder.pixel_mean_mouth[1] - model.encoder.pixel_mean_mouth[0]).mean() > 0.1
 
