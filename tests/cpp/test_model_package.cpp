@@ -3,7 +3,10 @@
 // PyTorch, tests/python/test_encoder_parity.py).
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <cstdint>
 #include <functional>
+#include <vector>
 
 #include "hmdtrack/encoder.hpp"
 #include "hmdtrack/error.hpp"
@@ -163,6 +166,32 @@ TEST_F(PackageOnDisk, LoadsAndRegresses) {
   EXPECT_FLOAT_EQ(z[0], 1 * 1 - 2 * 2 + 0.5f);
   EXPECT_FLOAT_EQ(z[1], 3 * 1 - 4 * 2 - 0.5f);
   EXPECT_FLOAT_EQ(z[2], 5 * 1 - 6 * 2 + 0.25f);
+}
+
+TEST(Regressor, MatchesADoublePrecisionProductAtEverySize) {
+  // Sizes around the 16-lane blocks (and the package's 256 × 256), values of both signs.
+  for (int ny : {1, 7, 16, 17, 100, 256}) {
+    const int nz = ny + 3;
+    std::vector<float> A(static_cast<std::size_t>(nz) * ny), b(nz), y(ny);
+    std::uint32_t state = 12345u + static_cast<std::uint32_t>(ny);
+    auto next = [&] { state = state * 1664525u + 1013904223u; return static_cast<float>(state >> 8) / 8388608.0f - 1.0f; };
+    for (float& v : A) v = next();
+    for (float& v : b) v = next();
+    for (float& v : y) v = 3.0f * next();
+    Regressor r(A, b, ny);
+    std::vector<float> z(nz);
+    r.apply(y.data(), z.data());
+    for (int i = 0; i < nz; ++i) {
+      double want = b[i];
+      double magnitude = std::abs(b[i]);
+      for (int j = 0; j < ny; ++j) {
+        want += static_cast<double>(A[static_cast<std::size_t>(i) * ny + j]) * y[j];
+        magnitude += std::abs(static_cast<double>(A[static_cast<std::size_t>(i) * ny + j]) * y[j]);
+      }
+      // float rounding of ~log2(ny) pairwise levels: a few ulps of the terms' magnitude.
+      EXPECT_NEAR(z[i], want, 4e-7 * magnitude + 1e-7) << "ny " << ny << " row " << i;
+    }
+  }
 }
 
 TEST_F(PackageOnDisk, ChangedFileFailsItsChecksum) {

@@ -206,22 +206,37 @@ Regressor::Regressor(std::vector<float> A, std::vector<float> b, int y_dim) : A_
 
 Regressor::Regressor(const ModelPackage& package) : Regressor(package.A(), package.b(), package.manifest().y_dim) {}
 
-void Regressor::apply(const float* y, float* z) const {
-  // z = A y + b (eq. 9's A_{y→z}); accumulate in double: 256-term dot products in float lose ~1e-6.
-  // Four independent partial sums per row: the additions no longer wait on each other (4x faster
-  // than one chain: 47 → 26 µs for 256 × 256 in the live pipeline), and the sum stays double-exact.
-  const std::size_t ny = static_cast<std::size_t>(y_dim_);
-  const std::size_t n4 = ny - ny % 4;
-  for (std::size_t i = 0; i < b_.size(); ++i) {
-    const float* row = A_.data() + i * ny;
-    double acc[4] = {0.0, 0.0, 0.0, 0.0};
-    for (std::size_t j = 0; j < n4; j += 4) {
-      for (std::size_t k = 0; k < 4; ++k) acc[k] += static_cast<double>(row[j + k]) * y[j + k];
+namespace {
+
+// z = A y + b for a row-major A [rows, cols]. Sixteen float partial sums per row: independent
+// additions the compiler turns into vector FMAs (two AVX2 registers, four SSE ones), where one double
+// chain took 26 µs for 256 × 256 in the live pipeline (18 % of the default encoder's run). Each partial
+// sum adds cols/16 terms, so the rounding error stays ~1e-7 relative: far below the float encoder's.
+// On x86-64 an AVX2+FMA clone is chosen at load time by the CPU the library runs on.
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+__attribute__((target_clones("arch=x86-64-v3", "default")))
+#endif
+void affine(const float* A, const float* y, const float* b, float* z, std::size_t rows, std::size_t cols) {
+  constexpr std::size_t kLanes = 16;
+  const std::size_t body = cols - cols % kLanes;
+  for (std::size_t i = 0; i < rows; ++i) {
+    const float* row = A + i * cols;
+    float acc[kLanes] = {};
+    for (std::size_t j = 0; j < body; j += kLanes) {
+      for (std::size_t k = 0; k < kLanes; ++k) acc[k] += row[j + k] * y[j + k];
     }
-    double sum = static_cast<double>(b_[i]) + ((acc[0] + acc[1]) + (acc[2] + acc[3]));
-    for (std::size_t j = n4; j < ny; ++j) sum += static_cast<double>(row[j]) * y[j];
-    z[i] = static_cast<float>(sum);
+    for (std::size_t j = body; j < cols; ++j) acc[j - body] += row[j] * y[j];
+    for (std::size_t width = kLanes / 2; width > 0; width /= 2) {  // pairwise: the lanes fold in halves
+      for (std::size_t k = 0; k < width; ++k) acc[k] += acc[k + width];
+    }
+    z[i] = b[i] + acc[0];
   }
+}
+
+}  // namespace
+
+void Regressor::apply(const float* y, float* z) const {
+  affine(A_.data(), y, b_.data(), z, b_.size(), static_cast<std::size_t>(y_dim_));  // eq. 9's A_{y→z}
 }
 
 const std::string& Encoder::provider() const { return impl_->provider; }
