@@ -21,6 +21,9 @@ struct EncoderOptions {
   /// ONNX Runtime's intra-op threads spin between runs (fastest back-to-back runs) or sleep (they
   /// leave the cores to capture and everything else between camera frames: the live default).
   bool spin = true;
+  /// Sets of input tensors: with two, one can be written while the encoder runs on the other
+  /// (the live tracker's preprocessing overlaps inference so).
+  int input_slots = 1;
 };
 
 /// @brief One ONNX Runtime session over preallocated input and output tensors: the caller writes
@@ -32,10 +35,12 @@ class Encoder {
   Encoder(const Encoder&) = delete;
   Encoder& operator=(const Encoder&) = delete;
 
-  /// The [1, 1, H, W] input tensor of `role`, to be written before run().
-  float* input(CameraRole role);
+  /// The [1, 1, H, W] input tensor of `role` in input slot `slot`, to be written before run(slot).
+  float* input(CameraRole role, int slot = 0);
   std::size_t input_size(CameraRole role) const;
-  void run();
+  /// Runs on the inputs of `slot`; one run at a time (mu() and log_sigma() are one set).
+  void run(int slot = 0);
+  int input_slots() const;
   const float* mu() const;
   const float* log_sigma() const;
   int y_dim() const;

@@ -60,7 +60,7 @@ struct LiveStats {
   SourceStats source;                ///< pool exhaustion, late frames
 };
 
-/// @brief Receives every result on the pipeline thread (after the callback).
+/// @brief Receives every result on the inference thread (after the callback).
 class ResultSink {
  public:
   virtual ~ResultSink() = default;
@@ -112,9 +112,10 @@ struct LiveTrackerOptions {
   float min_confidence = 0.05f;
 };
 
-/// @brief Threads: the source's own (capture), one pipeline thread (sync, preprocessing, encoder,
-/// regressor, delivery). stop() is two-phase: the source stops and the queues close, the threads are
-/// joined; only then is anything freed.
+/// @brief Threads: the source's own (capture); the pipeline thread (sync, preprocessing into one of two
+/// input slots); the inference thread (encoder, regressor, delivery), which runs set t while the
+/// pipeline thread preprocesses set t+1. stop() is two-phase: the source stops and the queues close,
+/// the threads are joined; only then is anything freed.
 class LiveTracker {
  public:
   LiveTracker(std::unique_ptr<FrameSource> source, const std::filesystem::path& model,
@@ -123,7 +124,7 @@ class LiveTracker {
   LiveTracker(const LiveTracker&) = delete;
   LiveTracker& operator=(const LiveTracker&) = delete;
 
-  /// Called with every result on the pipeline thread; set before start().
+  /// Called with every result on the inference thread; set before start().
   void on_result(std::function<void(const LiveResult&)> callback);
   /// Adds a sink (kept alive by the tracker); before start().
   void add_sink(std::shared_ptr<ResultSink> sink);

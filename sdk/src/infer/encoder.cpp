@@ -86,14 +86,14 @@ struct Encoder::Impl {
   std::string path;
   Ort::Session session{nullptr};
   Ort::MemoryInfo memory{nullptr};
-  std::array<std::vector<float>, 3> inputs;
+  std::vector<std::array<std::vector<float>, 3>> inputs;  // per slot, per role
   std::vector<float> mu;
   std::vector<float> log_sigma;
   std::vector<std::string> input_names;  // in role order
   std::vector<const char*> input_name_ptrs;
   std::array<std::string, 2> output_names;
   std::array<const char*, 2> output_name_ptrs{};
-  std::vector<Ort::Value> input_values;
+  std::vector<std::vector<Ort::Value>> input_values;  // per slot, in input-name order
   std::vector<Ort::Value> output_values;
   int y_dim = 0;
   std::string provider = "cpu";
@@ -161,12 +161,17 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
     const std::array<int64_t, 2> out_shape{1, m.y_dim};
     d.mu.assign(static_cast<std::size_t>(m.y_dim), 0.0f);
     d.log_sigma.assign(static_cast<std::size_t>(m.y_dim), 0.0f);
-    for (const ModelInput& in : m.inputs) {
-      const auto r = static_cast<std::size_t>(in.role);
-      d.inputs[r].assign(static_cast<std::size_t>(in.width) * static_cast<std::size_t>(in.height), 0.0f);
-      const std::array<int64_t, 4> shape{1, 1, in.height, in.width};
-      d.input_names.push_back(in.name);
-      d.input_values.push_back(Ort::Value::CreateTensor<float>(d.memory, d.inputs[r].data(), d.inputs[r].size(), shape.data(), shape.size()));
+    if (options.input_slots < 1) throw Error("EncoderOptions: input_slots must be at least 1");
+    d.inputs.resize(static_cast<std::size_t>(options.input_slots));
+    d.input_values.resize(d.inputs.size());
+    for (const ModelInput& in : m.inputs) d.input_names.push_back(in.name);
+    for (std::size_t slot = 0; slot < d.inputs.size(); ++slot) {
+      for (const ModelInput& in : m.inputs) {
+        std::vector<float>& buffer = d.inputs[slot][static_cast<std::size_t>(in.role)];
+        buffer.assign(static_cast<std::size_t>(in.width) * static_cast<std::size_t>(in.height), 0.0f);
+        const std::array<int64_t, 4> shape{1, 1, in.height, in.width};
+        d.input_values[slot].push_back(Ort::Value::CreateTensor<float>(d.memory, buffer.data(), buffer.size(), shape.data(), shape.size()));
+      }
     }
     for (const std::string& n : d.input_names) d.input_name_ptrs.push_back(n.c_str());
     d.output_name_ptrs = {d.output_names[0].c_str(), d.output_names[1].c_str()};
@@ -179,14 +184,18 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
 
 Encoder::~Encoder() = default;
 
-float* Encoder::input(CameraRole role) { return impl_->inputs[static_cast<std::size_t>(role)].data(); }
-std::size_t Encoder::input_size(CameraRole role) const { return impl_->inputs[static_cast<std::size_t>(role)].size(); }
+float* Encoder::input(CameraRole role, int slot) {
+  return impl_->inputs.at(static_cast<std::size_t>(slot))[static_cast<std::size_t>(role)].data();
+}
+std::size_t Encoder::input_size(CameraRole role) const { return impl_->inputs[0][static_cast<std::size_t>(role)].size(); }
+int Encoder::input_slots() const { return static_cast<int>(impl_->inputs.size()); }
 
-void Encoder::run() {
+void Encoder::run(int slot) {
   Impl& d = *impl_;
+  const std::vector<Ort::Value>& inputs = d.input_values.at(static_cast<std::size_t>(slot));
   try {
     // Outputs are bound to our buffers; ONNX Runtime writes mu_y and log sigma_y in place.
-    d.session.Run(Ort::RunOptions{nullptr}, d.input_name_ptrs.data(), d.input_values.data(), d.input_values.size(),
+    d.session.Run(Ort::RunOptions{nullptr}, d.input_name_ptrs.data(), inputs.data(), inputs.size(),
                   d.output_name_ptrs.data(), d.output_values.data(), d.output_values.size());
   } catch (const Ort::Exception& e) {
     d.fail(std::string("ONNX Runtime run failed: ") + e.what());

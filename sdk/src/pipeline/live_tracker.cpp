@@ -16,6 +16,14 @@ namespace {
 
 std::size_t role_index(CameraRole role) { return static_cast<std::size_t>(role); }
 
+EncoderOptions with_slots(EncoderOptions options, int slots) {
+  options.input_slots = slots;
+  return options;
+}
+
+/// The pipeline thread's way out when the input slots are closed (stop(), or inference failed).
+struct StopStaging {};
+
 /// Frames the synchronizer is holding, per role, in push order, with their sync ids.
 class Held {
  public:
@@ -69,10 +77,23 @@ struct LiveTracker::Impl {
   Synchronizer sync;
   std::array<Held, 3> held;
   BoundedQueue<FrameRef> capture;
+  // Two stages over two input slots: the pipeline thread preprocesses set t+1 into one slot while the
+  // inference thread runs the encoder on set t in the other. Slot numbers go round these two queues.
+  static constexpr int kSlots = 2;
+  BoundedQueue<int> free_slots;
+  BoundedQueue<int> ready_slots;
+  struct Staged {  // what the pipeline thread knows of a set, for its result
+    Timestamp timestamp = 0, host_capture_ns = 0, sync_ns = 0, preprocess_ns = 0;
+    std::array<Timestamp, 3> frame_timestamps{};
+    std::array<std::uint64_t, 3> frame_sequence{};
+    std::array<std::int64_t, 3> skew_ns{};
+  };
+  std::array<Staged, kSlots> staged;
   BoundedQueue<LiveResult> results;
   std::function<void(const LiveResult&)> callback;
   std::vector<std::shared_ptr<ResultSink>> sinks;
   std::thread pipeline;
+  std::thread inference;
   std::atomic<bool> stopping{false};
   std::atomic<bool> finished{false};
   std::atomic<std::uint64_t> frames_in{0};
@@ -95,7 +116,7 @@ struct LiveTracker::Impl {
   mutable std::mutex latest_mutex;
   LiveResult latest;
   bool has_latest = false;
-  LiveResult work;  // the result being built (pipeline thread only)
+  LiveResult work;  // the result being built (inference thread only)
   mutable std::mutex stats_mutex;
   SyncStats sync_stats;
   std::uint64_t results_count = 0;
@@ -105,11 +126,13 @@ struct LiveTracker::Impl {
       : source(std::move(src)),
         package(ModelPackage::load(model)),
         options(opts),
-        encoder(package, opts.encoder),
+        encoder(package, with_slots(opts.encoder, kSlots)),
         regressor(package),
         sync(Synchronizer::tolerance_for_rate(tolerance_rate(source->cameras())), opts.sync_queue),
         held{Held(opts.sync_queue + 1), Held(opts.sync_queue + 1), Held(opts.sync_queue + 1)},
         capture(opts.capture_queue, opts.capture_policy),
+        free_slots(kSlots, DropPolicy::block),
+        ready_slots(kSlots, DropPolicy::block),
         results(opts.result_queue, DropPolicy::drop_oldest) {
     const ModelManifest& m = package.manifest();
     if (m.y_dim > LiveResult::kMaxCode || m.z_dim > LiveResult::kMaxCode) {
@@ -146,12 +169,31 @@ struct LiveTracker::Impl {
         }
         accept(std::move(*frame));
       }
+    } catch (const StopStaging&) {
     } catch (...) {
       fail(std::current_exception());
     }
     {
       std::lock_guard<std::mutex> lock(stats_mutex);
       sync_stats = sync.stats();
+    }
+    ready_slots.close();  // the inference thread finishes what is staged, then ends the results
+  }
+
+  /// The inference thread: encoder, regressor, delivery, for each staged set in order.
+  void infer() {
+    try {
+      while (true) {
+        auto slot = ready_slots.pop(std::chrono::milliseconds(50));
+        if (!slot) {
+          if (ready_slots.closed()) break;
+          continue;
+        }
+        deliver(*slot);
+      }
+    } catch (...) {
+      fail(std::current_exception());
+      free_slots.close();  // the pipeline thread must not wait for a slot that will not come back
     }
     finished.store(true);
     results.close();
@@ -175,24 +217,47 @@ struct LiveTracker::Impl {
     sync_stats = sync.stats();
   }
 
+  /// Pipeline thread: preprocesses a synchronized set into a free input slot and hands it on.
   void process(const SyncedSet& set, Timestamp arrived) {
-    LiveResult& out = work;
+    auto slot = free_slots.pop(std::chrono::hours(24));  // at most one encoder run away
+    if (!slot) {
+      if (free_slots.closed()) throw StopStaging{};
+      throw Error("LiveTracker: internal: no input slot came back");
+    }
+    Staged& st = staged[static_cast<std::size_t>(*slot)];
     const Timestamp t0 = monotonic_now();
-    out.sync_ns = t0 - arrived;
+    st.sync_ns = t0 - arrived;
     for (CameraRole role : kHeadsetRoles) {
       const std::size_t r = role_index(role);
       const FrameRef* f = held[r].find(set.items[r].id);
       if (f == nullptr) throw Error("LiveTracker: internal: a synchronized frame is no longer held");
       const Frame& fr = **f;
-      preprocess[r]->run({fr.data, fr.width, fr.height, fr.stride, fr.format}, encoder.input(role));
-      out.frame_timestamps[r] = fr.device_ns;
-      out.frame_sequence[r] = fr.sequence;
-      out.skew_ns[r] = set.skew_ns[r];
-      if (role == CameraRole::mouth) out.host_capture_ns = fr.host_ns;
+      preprocess[r]->run({fr.data, fr.width, fr.height, fr.stride, fr.format}, encoder.input(role, *slot));
+      st.frame_timestamps[r] = fr.device_ns;
+      st.frame_sequence[r] = fr.sequence;
+      st.skew_ns[r] = set.skew_ns[r];
+      if (role == CameraRole::mouth) st.host_capture_ns = fr.host_ns;
     }
+    st.timestamp = set.timestamp;
+    st.preprocess_ns = monotonic_now() - t0;
+    ready_slots.push(*slot);
+  }
+
+  /// Inference thread: the encoder on a staged slot, the regressor, the result to everyone.
+  void deliver(int slot) {
+    LiveResult& out = work;
+    const Staged& st = staged[static_cast<std::size_t>(slot)];
     const Timestamp t1 = monotonic_now();
-    encoder.run();
+    encoder.run(slot);
     const Timestamp t2 = monotonic_now();
+    out.timestamp = st.timestamp;
+    out.host_capture_ns = st.host_capture_ns;
+    out.sync_ns = st.sync_ns;
+    out.preprocess_ns = st.preprocess_ns;
+    out.frame_timestamps = st.frame_timestamps;
+    out.frame_sequence = st.frame_sequence;
+    out.skew_ns = st.skew_ns;
+    free_slots.push(slot);  // its inputs are consumed: the pipeline thread may fill it again
     const int ny = encoder.y_dim();
     std::copy(encoder.mu(), encoder.mu() + ny, out.y.begin());
     std::copy(encoder.log_sigma(), encoder.log_sigma() + ny, out.log_sigma.begin());
@@ -210,8 +275,6 @@ struct LiveTracker::Impl {
     out.is_valid = finite && std::isfinite(out.confidence) && out.confidence >= options.min_confidence;
     out.y_dim = ny;
     out.z_dim = regressor.z_dim();
-    out.timestamp = set.timestamp;
-    out.preprocess_ns = t1 - t0;
     out.encode_ns = t2 - t1;
     out.regress_ns = t3 - t2;
     out.host_done_ns = monotonic_now();
@@ -246,7 +309,9 @@ void LiveTracker::start() {
   Impl& d = *impl_;
   if (d.pipeline.joinable()) throw Error("LiveTracker: already started");
   // ONNX Runtime's first runs allocate and plan; done here, not on the first camera frames.
-  for (int i = 0; i < 3; ++i) d.encoder.run();
+  for (int i = 0; i < 3; ++i) d.encoder.run(i % Impl::kSlots);
+  for (int slot = 0; slot < Impl::kSlots; ++slot) d.free_slots.push(slot);
+  d.inference = std::thread([&d] { d.infer(); });
   d.pipeline = std::thread([&d] { d.run(); });
   d.source->start([&d](FrameRef frame) { d.capture.push(std::move(frame)); });
 }
@@ -254,9 +319,12 @@ void LiveTracker::start() {
 void LiveTracker::stop() {
   Impl& d = *impl_;
   // Phase one: nothing produces or consumes any more ...
-  d.capture.close();  // a source blocked on a full queue returns
+  d.capture.close();     // a source blocked on a full queue returns
+  d.free_slots.close();  // a pipeline thread waiting for an input slot returns
   d.source->stop();
   if (d.pipeline.joinable()) d.pipeline.join();
+  d.ready_slots.close();  // (the pipeline thread closes it when it ends; here also when it never ran)
+  if (d.inference.joinable()) d.inference.join();  // after the sets already staged
   d.results.close();
   // Every frame goes back to its source now (a pool, the driver, a lender), not when the tracker dies.
   for (auto& h : d.held) h.release_before(std::nullopt);
