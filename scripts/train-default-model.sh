@@ -12,7 +12,7 @@
 set -eu
 OUT=${1:-build/default-model}
 HM=${HMDTRACK:-.venv/bin/hmdtrack}
-STEPS=${STEPS:-6000}
+STEPS=${STEPS:-5000}
 BASELINE_STEPS=${BASELINE_STEPS:-6000}
 WIDTH=${WIDTH:-16}
 JOBS=${JOBS:-$(nproc)}
@@ -27,14 +27,14 @@ start=$(date +%s)
 } | while read -r dir args; do
   # One process per recording, $JOBS at a time; a recording is complete once it has its final name.
   [ -d "$dir" ] || echo "$dir $args"
-done | xargs -P "$JOBS" -L 1 sh -c 'rm -rf "$0.tmp" && '"$HM"' simulate --out "$0.tmp" "$@" --size 128x128 \
+done | xargs -r -P "$JOBS" -L 1 sh -c 'rm -rf "$0.tmp" && '"$HM"' simulate --out "$0.tmp" "$@" --size 128x128 \
   --workers 1 --quiet >/dev/null && mv "$0.tmp" "$0"'
 echo "data: $(( $(date +%s) - start )) s" >&2
 SYN=$(for k in $(seq 10 49); do printf '%s ' "$OUT/data/syn$k"; done)
 REAL=$(for k in $(seq 10 49); do printf '%s ' "$OUT/data/real$k"; done)
 # shellcheck disable=SC2086
-$HM train --real $REAL --synthetic $SYN --out "$OUT/vae" --steps "$STEPS" --batch 32 --lr 1e-3 --seed 0 \
-  --base-width "$WIDTH" --decoder-width 64 --checkpoint-every 500 --resume --quiet
+$HM train --real $REAL --synthetic $SYN --out "$OUT/vae" --steps "$STEPS" --batch 32 --lr 3e-4 --seed 0 \
+  --base-width "$WIDTH" --decoder-width 64 --lambda-a 5 --checkpoint-every 500 --resume --quiet
 # shellcheck disable=SC2086
 $HM train --baseline --synthetic $SYN --out "$OUT/baseline" --steps "$BASELINE_STEPS" --batch 32 --lr 1e-3 \
   --seed 0 --base-width "$WIDTH" --checkpoint-every 500 --resume --quiet

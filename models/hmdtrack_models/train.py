@@ -22,7 +22,7 @@ import torch
 
 from .data import ROLES, FrameSet, load_recordings
 from .encoder import HeadsetEncoder, pixel_statistics
-from .vae import HeadsetDecoder, TrackingVAE, augment, loss_eq9
+from .vae import LAMBDA_A, LAMBDA_H, LAMBDA_Y, HeadsetDecoder, TrackingVAE, augment, loss_eq9
 
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.csv"
@@ -48,6 +48,7 @@ class TrainConfig:
     baseline: bool = False  # synthetic frames only, no decoder: z ≈ A mu_y (the paper's straw man)
     augment: bool = True
     threads: int = 0
+    lambda_a: float = LAMBDA_A  # eq. 9's λ_A (λ_H = 1 and λ_Y = 0.1 as the paper's)
 
     def inputs(self) -> list[dict]:
         return [{"role": r, "name": r, "width": self.input_size, "height": self.input_size, **NORMALIZATION}
@@ -160,7 +161,8 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
             else:
                 out = trained(H, R, generator=g)
                 # D reconstructs the images as the encoder sees them: standardized per pixel.
-                loss, parts = loss_eq9(out["H"], out, z, synthetic=1 - R)
+                loss, parts = loss_eq9(out["H"], out, z, synthetic=1 - R,
+                                       lambdas=(LAMBDA_H, config.lambda_a, LAMBDA_Y))
             loss.backward()
             optimizer.step()
             step += 1

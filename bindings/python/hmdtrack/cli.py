@@ -137,7 +137,8 @@ def _train(args: argparse.Namespace) -> int:
                          out=str(args.out), steps=args.steps, batch=args.batch, lr=args.lr, seed=args.seed,
                          input_size=args.input_size, base_width=args.base_width, kernel_size=args.kernel_size,
                          decoder_width=args.decoder_width, device=args.device,
-                         checkpoint_every=args.checkpoint_every, baseline=args.baseline, threads=args.threads)
+                         checkpoint_every=args.checkpoint_every, baseline=args.baseline, threads=args.threads,
+                         lambda_a=args.lambda_a)
     try:
         path = train(config, resume=args.resume, progress=not args.quiet)
     except ValueError as e:
@@ -298,6 +299,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--decoder-width", type=int, default=64)
     tr.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     tr.add_argument("--checkpoint-every", type=int, default=200)
+    tr.add_argument("--lambda-a", type=float, default=0.1,
+                    help="weight of eq. 9's A term (the paper's 0.1; models/README.md on why the default model uses more)")
     tr.add_argument("--baseline", action="store_true", help="synthetic frames only, no decoder: z from A mu_y")
     tr.add_argument("--resume", action="store_true", help="continue from --out/checkpoint.pt")
     tr.add_argument("--threads", type=int, default=0, help="torch threads (0: the CPUs, shared among ranks)")
