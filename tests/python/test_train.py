@@ -194,3 +194,13 @@ def test_translate_writes_the_grid(tmp_path, real_recording, synthetic_recording
                      progress=False)
     with pytest.raises(hmdtrack.Error, match="no decoder"):
         translate(baseline, real_recording, tmp_path / "x.png")
+
+
+def test_lambda_a_weighs_the_a_term(tmp_path, real_recording, synthetic_recording):
+    for lam in (0.1, 5.0):
+        name = f"lam{lam}"
+        train(config(tmp_path, real_recording, synthetic_recording, name, steps=2, lambda_a=lam), progress=False)
+        with open(tmp_path / name / "metrics.csv") as f:
+            for row in csv.DictReader(f):
+                H, A, KL = (float(row[k]) for k in ("H", "A", "KL"))
+                assert float(row["loss"]) == pytest.approx(H + lam * A + 0.1 * KL, rel=1e-4)
