@@ -29,10 +29,11 @@ struct CropBox {
 /// @brief Prepares one camera's images for one encoder input. All buffers are sized at
 /// construction; run() allocates nothing.
 ///
-/// The crop is normalized as the manifest says, then resized to the input size in float with area
-/// averaging when shrinking (no aliasing of sensor noise) and bilinear interpolation otherwise — the
-/// definitions of OpenCV's INTER_AREA and INTER_LINEAR, as separable filters whose taps are worked out
-/// once here (OpenCV's resize allocates its tables on every call).
+/// The crop is resized to the input size in float with area averaging when shrinking (no aliasing of
+/// sensor noise) and bilinear interpolation otherwise — the definitions of OpenCV's INTER_AREA and
+/// INTER_LINEAR, as separable filters whose taps are worked out once here (OpenCV's resize allocates
+/// its tables on every call): columns first, straight from the source's pixels, then rows; then
+/// normalized as the manifest says (the same numbers as normalizing first: the taps add up to one).
 class Preprocessor {
  public:
   /// @param crop  the box to take; the whole image when empty. Must lie inside the image.
@@ -55,7 +56,6 @@ class Preprocessor {
   int out_height_;
   double alpha_;  // x = alpha * p + beta
   double beta_;
-  std::vector<float> scaled_;  // the crop, normalized, before resizing
   std::vector<std::uint8_t> luma_;  // YUYV sources: the crop's Y plane
   /// One axis of the resampling: output i = Σ weight[k] · input[index[k]], k in [start[i], start[i+1]).
   struct Taps {
@@ -67,7 +67,7 @@ class Preprocessor {
   std::vector<float> resized_;                  // only for a rotated or flipped crop
   std::vector<int> permutation_;                // input pixel i = resized_[permutation_[i]]
   void permute(float* out) const;
-  std::vector<float> rows_;  // after the horizontal pass: crop height × output width
+  std::vector<float> columns_;  // after the vertical pass: output height × crop width, in pixel units
 };
 
 }  // namespace hmdtrack

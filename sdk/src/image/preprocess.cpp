@@ -49,6 +49,26 @@ void linear_taps(int in, int out, std::vector<int>& start, std::vector<int>& ind
   start.push_back(static_cast<int>(index.size()));
 }
 
+/// The vertical pass, straight from the source's pixels: out row y = Σ_k weight[k] · source row
+/// index[k], over the whole crop width. Contiguous rows, so the compiler vectorizes the conversion
+/// and the multiply-adds; done first, it leaves the horizontal pass (a gather) only the output rows.
+template <typename Pixel>
+void vertical_pass(const std::uint8_t* first_row, std::size_t stride, int width, int rows, const std::vector<int>& start,
+                   const std::vector<int>& index, const std::vector<float>& weight, float* out) {
+  for (int y = 0; y < rows; ++y) {
+    float* dst = out + static_cast<std::size_t>(y) * static_cast<std::size_t>(width);
+    for (int k = start[y]; k < start[y + 1]; ++k) {
+      const auto* src = reinterpret_cast<const Pixel*>(first_row + static_cast<std::size_t>(index[k]) * stride);
+      const float w = weight[k];
+      if (k == start[y]) {
+        for (int x = 0; x < width; ++x) dst[x] = w * static_cast<float>(src[x]);
+      } else {
+        for (int x = 0; x < width; ++x) dst[x] += w * static_cast<float>(src[x]);
+      }
+    }
+  }
+}
+
 }  // namespace
 
 Preprocessor::Preprocessor(const ModelInput& input, int source_width, int source_height, PixelFormat source_format,
@@ -74,8 +94,7 @@ Preprocessor::Preprocessor(const ModelInput& input, int source_width, int source
   const double p_max = source_format == PixelFormat::gray16 ? 65535.0 : 255.0;
   alpha_ = 1.0 / (p_max * input.normalization.std);
   beta_ = -input.normalization.mean / input.normalization.std;
-  scaled_.resize(static_cast<std::size_t>(crop_.width) * static_cast<std::size_t>(crop_.height));
-  if (source_format == PixelFormat::yuyv) luma_.resize(scaled_.size());
+  if (source_format == PixelFormat::yuyv) luma_.resize(static_cast<std::size_t>(crop_.width) * static_cast<std::size_t>(crop_.height));
   // A quarter turn swaps the sides: the crop is resized to (height × width) of the input, then turned.
   const bool quarter = crop_.rotation_deg == 90 || crop_.rotation_deg == 270;
   resized_width_ = quarter ? out_height_ : out_width_;
@@ -84,7 +103,7 @@ Preprocessor::Preprocessor(const ModelInput& input, int source_width, int source
   auto taps = shrinking ? area_taps : linear_taps;
   taps(crop_.width, resized_width_, taps_x_.start, taps_x_.index, taps_x_.weight);
   taps(crop_.height, resized_height_, taps_y_.start, taps_y_.index, taps_y_.weight);
-  rows_.resize(static_cast<std::size_t>(crop_.height) * static_cast<std::size_t>(resized_width_));
+  columns_.resize(static_cast<std::size_t>(resized_height_) * static_cast<std::size_t>(crop_.width));
   if (crop_.rotation_deg != 0 || crop_.flip != Flip::none) {
     // Where each input pixel comes from in the resized crop: flip, then undo the rotation.
     const int W = out_width_, H = out_height_, rw = resized_width_, rh = resized_height_;
@@ -128,27 +147,25 @@ void Preprocessor::run(const ImageView& source, float* out) {
     if (turned) permute(out);
     return;
   }
-  // Normalize first, resize in float: no rounding to the source's integer type in between.
-  // A header over our own buffer: OpenCV writes into it and allocates nothing.
-  cv::Mat scaled(crop_.height, crop_.width, CV_32FC1, scaled_.data());
-  roi.convertTo(scaled, CV_32F, alpha_, beta_);
-  // Separable resampling, rows then columns.
-  for (int y = 0; y < crop_.height; ++y) {
-    const float* src = scaled_.data() + static_cast<std::size_t>(y) * crop_.width;
-    float* dst = rows_.data() + static_cast<std::size_t>(y) * resized_width_;
+  // Resampled in float from the pixels as they are, then normalized: the taps of each output add up
+  // to one, so alpha·Σ w p + beta is the resampling of alpha·p + beta, with no rounding in between.
+  const std::uint8_t* first = roi.data;
+  const auto stride = static_cast<std::size_t>(roi.step[0]);
+  if (source_format_ == PixelFormat::gray16) {
+    vertical_pass<std::uint16_t>(first, stride, crop_.width, resized_height_, taps_y_.start, taps_y_.index, taps_y_.weight,
+                                 columns_.data());
+  } else {
+    vertical_pass<std::uint8_t>(first, stride, crop_.width, resized_height_, taps_y_.start, taps_y_.index, taps_y_.weight,
+                                columns_.data());
+  }
+  const auto alpha = static_cast<float>(alpha_), beta = static_cast<float>(beta_);
+  for (int y = 0; y < resized_height_; ++y) {
+    const float* row = columns_.data() + static_cast<std::size_t>(y) * static_cast<std::size_t>(crop_.width);
+    float* dst = resized + static_cast<std::size_t>(y) * static_cast<std::size_t>(resized_width_);
     for (int x = 0; x < resized_width_; ++x) {
       float sum = 0.0f;
-      for (int k = taps_x_.start[x]; k < taps_x_.start[x + 1]; ++k) sum += taps_x_.weight[k] * src[taps_x_.index[k]];
-      dst[x] = sum;
-    }
-  }
-  for (int y = 0; y < resized_height_; ++y) {
-    float* dst = resized + static_cast<std::size_t>(y) * resized_width_;
-    std::fill(dst, dst + resized_width_, 0.0f);
-    for (int k = taps_y_.start[y]; k < taps_y_.start[y + 1]; ++k) {
-      const float w = taps_y_.weight[k];
-      const float* src = rows_.data() + static_cast<std::size_t>(taps_y_.index[k]) * resized_width_;
-      for (int x = 0; x < resized_width_; ++x) dst[x] += w * src[x];
+      for (int k = taps_x_.start[x]; k < taps_x_.start[x + 1]; ++k) sum += taps_x_.weight[k] * row[taps_x_.index[k]];
+      dst[x] = alpha * sum + beta;
     }
   }
   if (turned) permute(out);
