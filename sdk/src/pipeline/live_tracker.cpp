@@ -263,15 +263,14 @@ struct LiveTracker::Impl {
     std::copy(encoder.log_sigma(), encoder.log_sigma() + ny, out.log_sigma.begin());
     regressor.apply(out.y.data(), out.z.data());
     const Timestamp t3 = monotonic_now();
-    double var = 0;
+    float var = 0;  // Σ σ², σ² = exp(2 log σ), in float: a mean of 256 needs no more
     bool finite = true;
     for (int i = 0; i < ny; ++i) {
-      const double s = std::exp(static_cast<double>(out.log_sigma[i]));
-      var += s * s;
+      var += std::exp(2.0f * out.log_sigma[i]);
       finite = finite && std::isfinite(out.y[i]);
     }
     for (int i = 0; i < regressor.z_dim(); ++i) finite = finite && std::isfinite(out.z[i]);
-    out.confidence = static_cast<float>(std::exp(-var / std::max(ny, 1)));
+    out.confidence = std::exp(-var / static_cast<float>(std::max(ny, 1)));
     out.is_valid = finite && std::isfinite(out.confidence) && out.confidence >= options.min_confidence;
     out.y_dim = ny;
     out.z_dim = regressor.z_dim();
