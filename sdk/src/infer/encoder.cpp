@@ -221,8 +221,10 @@ namespace {
 // additions the compiler turns into vector FMAs (two AVX2 registers, four SSE ones), where one double
 // chain took 26 µs for 256 × 256 in the live pipeline (18 % of the default encoder's run). Each partial
 // sum adds cols/16 terms, so the rounding error stays ~1e-7 relative: far below the float encoder's.
-// On x86-64 an AVX2+FMA clone is chosen at load time by the CPU the library runs on.
-#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+// On x86-64 an AVX2+FMA clone is chosen at load time by the CPU the library runs on (not under the
+// sanitizers: the clone's resolver runs before their runtime is up and crashes the process).
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__) && !defined(__SANITIZE_THREAD__) && \
+    !defined(__SANITIZE_ADDRESS__)
 __attribute__((target_clones("arch=x86-64-v3", "default")))
 #endif
 void affine(const float* A, const float* y, const float* b, float* z, std::size_t rows, std::size_t cols) {
