@@ -48,7 +48,7 @@ TEST(Tracker, ReplaysTheBundledRecording) {
   EXPECT_EQ(s.results, 52u);
   EXPECT_EQ(s.frames_in, 172u);
   EXPECT_EQ(s.sync.unmatched, (std::array<std::uint64_t, 3>{5, 5, 6}));
-  EXPECT_FALSE(tracker.manifest().trained);
+  EXPECT_TRUE(tracker.manifest().trained);  // the bundled default model
   EXPECT_FALSE(tracker.next(r));  // stays at the end
 }
 

@@ -8,6 +8,7 @@ import sys
 
 import hmdtrack
 import numpy as np
+import pytest
 import reference
 from conftest import DEFAULT_MODEL, copy_tree
 
@@ -30,7 +31,17 @@ def test_run_prints_one_row_per_headset_frame_and_a_summary(real_recording, defa
     sets = reference.complete_sets(real_recording)
     assert [int(r.split()[0]) for r in rows] == [s["mouth"][0] for s in sets]
     assert "frames in: 172  headset frames out: 52  dropped: 16" in p.stdout
-    assert "untrained model" in p.stderr
+    assert "untrained model" not in p.stderr  # the bundled model is trained
+
+
+def test_run_says_when_the_model_is_untrained(tmp_path, real_recording):
+    pytest.importorskip("torch")
+    model = tmp_path / "untrained"
+    made = hmdtrack_cli("export", "--init-seed", "0", "--out", str(model))
+    assert made.returncode == 0, made.stderr
+    p = hmdtrack_cli("run", "--recording", str(real_recording), "--model", str(model), "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert "untrained model (random weights)" in p.stderr
 
 
 def test_run_writes_csv(tmp_path, real_recording, default_model):

@@ -13,17 +13,25 @@ from conftest import copy_tree
 PACKAGE_BUDGET_BYTES = 20 * 1024 * 1024
 
 
-def test_default_package_loads_and_says_it_is_untrained(default_model):
+def test_default_package_loads_and_says_what_it_is(default_model):
     p = hmdtrack.ModelPackage.load(str(default_model))
     assert p.name == "default"
-    assert p.trained is False  # until the training issue ships a trained one; README says so
-    assert "UNTRAINED" in p.description
+    assert p.trained is True and "tracking VAE" in p.description
+    assert p.has_int8
     assert (p.y_dim, p.z_dim) == (256, 256)
     assert [i["role"] for i in p.inputs] == list(hmdtrack.ROLES)
 
 
 def test_default_package_within_budget(default_model):
     assert sum(f.stat().st_size for f in default_model.iterdir()) <= PACKAGE_BUDGET_BYTES
+
+
+def test_baseline_package_ships_beside_it_within_the_same_budget(default_model):
+    baseline = default_model.parent / "baseline-synthetic-only"
+    p = hmdtrack.ModelPackage.load(str(baseline))
+    assert p.trained and "synthetic-only baseline" in p.description
+    assert [i["role"] for i in p.inputs] == list(hmdtrack.ROLES)
+    assert sum(f.stat().st_size for f in baseline.iterdir()) <= PACKAGE_BUDGET_BYTES
 
 
 def test_replacing_the_regressor_changes_z_and_keeps_the_encoder(tmp_path, real_recording, default_model):

@@ -45,7 +45,7 @@ def test_z_matches_an_independent_python_pipeline(real_recording, default_model)
     # Same ONNX graph and the same float32 inputs up to resize rounding: differences come from
     # float32 accumulation order in ORT's kernels and in the resize, well below 1e-4 for |z| ~ 0.1.
     assert worst < 1e-4
-    # The untrained model's z still depends on the images: otherwise this comparison proves little.
+    # The model's z depends on the images: otherwise this comparison proves little.
     zs = np.stack([r.z for r in ours])
     assert float(zs.std(axis=0).mean()) > 1e-3
 

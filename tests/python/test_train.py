@@ -156,7 +156,7 @@ def test_eval_json_through_the_runtime(real_recording, default_model):
     (m,) = report["models"]
     assert set(m) >= {"path", "nmse", "r2", "per_dim_r2_median"}
     assert m["r2"] == pytest.approx(1 - m["nmse"])
-    assert m["r2"] < 0.5  # the untrained model knows nothing
+    assert m["nmse"] >= 0 and m["r2"] <= 1 and np.isfinite(m["per_dim_r2_median"])
 
 
 def free_port() -> int:

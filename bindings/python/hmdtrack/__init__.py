@@ -1,7 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """hmdtrack: headset IR cameras to a Deep Appearance Model's avatar code z (Lombardi et al. 2018, §5.1).
 
-Everything here is the C++ core (``hmdtrack._core``); Python adds the command line (``hmdtrack.cli``).
+Everything here is the C++ core (``hmdtrack._core``); Python adds the command line (``hmdtrack.cli``)
+and results by callback on a Python thread (``LiveTracker.on_result``, ``hmdtrack.dispatch``).
 """
 
 from ._core import (
@@ -23,7 +24,6 @@ from ._core import (
     tolerance_for_rate,
     version,
 )
-
 from .dispatch import ResultDispatcher, on_result
 
 LiveTracker.on_result = on_result  # results by callback, on a Python thread (hmdtrack.dispatch)

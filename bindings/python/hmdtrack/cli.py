@@ -300,7 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     tr.add_argument("--checkpoint-every", type=int, default=200)
     tr.add_argument("--lambda-a", type=float, default=0.1,
-                    help="weight of eq. 9's A term (the paper's 0.1; models/README.md on why the default model uses more)")
+                    help="weight of eq. 9's A term (the paper's 0.1; models/README.md: why the default uses more)")
     tr.add_argument("--baseline", action="store_true", help="synthetic frames only, no decoder: z from A mu_y")
     tr.add_argument("--resume", action="store_true", help="continue from --out/checkpoint.pt")
     tr.add_argument("--threads", type=int, default=0, help="torch threads (0: the CPUs, shared among ranks)")

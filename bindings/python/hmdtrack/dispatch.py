@@ -40,7 +40,7 @@ class ResultDispatcher:
                     continue
                 self._callback(result)
                 self.delivered += 1
-        except BaseException as e:  # noqa: BLE001  handed to the caller's thread by join()
+        except BaseException as e:  # handed to the caller's thread by join()
             self._error = e
 
     @property
