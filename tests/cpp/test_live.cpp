@@ -161,6 +161,32 @@ TEST(BoundedQueue, CloseWakesABlockedProducer) {
   EXPECT_TRUE(returned);
 }
 
+TEST(BoundedQueue, SpinningPopTakesWhatArrivesAndStillSleepsAfterwards) {
+  BoundedQueue<int> q(2, DropPolicy::block);
+  // An item pushed while pop() spins is taken.
+  std::thread early([&] {
+    std::this_thread::sleep_for(2ms);
+    q.push(7);
+  });
+  EXPECT_EQ(q.pop(1s, 50ms), std::optional<int>(7));
+  early.join();
+  // One pushed after the spin is over is taken by the sleeping wait that follows it.
+  std::thread late([&] {
+    std::this_thread::sleep_for(30ms);
+    q.push(8);
+  });
+  EXPECT_EQ(q.pop(2s, 1ms), std::optional<int>(8));
+  late.join();
+  // An empty queue spins, then times out; a closed one ends the spin at once.
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_FALSE(q.pop(5ms, 2ms));
+  EXPECT_GE(std::chrono::steady_clock::now() - t0, 5ms);
+  q.close();
+  const auto t1 = std::chrono::steady_clock::now();
+  EXPECT_FALSE(q.pop(10s, 10s));
+  EXPECT_LT(std::chrono::steady_clock::now() - t1, 1s);
+}
+
 TEST(LiveTracker, DeterministicReplayGivesTheReplayTrackersResults) {
   std::vector<TrackResult> expected;
   {

@@ -64,18 +64,19 @@ def _ort_only(package: ModelPackage, threads: int, int8: bool, seconds: float) -
 
 
 def _deterministic(recording: str, model: str, threads: int, int8: bool, seconds: float) -> float:
-    """Headset frames per second of the whole pipeline, frames decoded up front, never dropping."""
+    """Headset frames per second of the whole pipeline, frames decoded up front, never dropping. The
+    tracker's own count of results over the window: the figure is the pipeline's, not that of a
+    Python loop taking every result (which would share the cores with it)."""
     live = LiveTracker.replay(recording, model, loop=True, preload=True, intra_op_threads=threads, int8=int8)
     live.start()
     for _ in range(10):
         live.next(5.0)
-    n, t0 = 0, time.perf_counter()
+    n0, t0 = live.stats["results"], time.perf_counter()
     while time.perf_counter() - t0 < seconds:
-        if live.next(5.0) is not None:
-            n += 1
-    elapsed = time.perf_counter() - t0
+        time.sleep(0.05)
+    n1, elapsed = live.stats["results"], time.perf_counter() - t0
     live.stop()
-    return n / elapsed
+    return (n1 - n0) / elapsed
 
 
 def _realtime(recording: str, model: str, threads: int, int8: bool, seconds: float, speed: float) -> dict:
@@ -168,8 +169,12 @@ def paper_size_package(folder: Path, calibration_recording: str) -> Path:
 
 
 def bench_main(args) -> int:
-    threads = args.threads or (os.cpu_count() or 1)
-    report = {"machine": {"cpus": os.cpu_count()}, "seconds_per_figure": args.seconds}
+    cpus = os.cpu_count() or 1
+    # A small encoder runs best on one core fewer than there are: the other keeps capture, sync and
+    # preprocessing off it (docs/performance.md). The paper-size one needs every core.
+    threads = args.threads or max(1, cpus - 1)
+    paper_threads = args.paper_threads or cpus
+    report = {"machine": {"cpus": cpus}, "seconds_per_figure": args.seconds}
     report.update(_block(str(args.recording), str(args.model), threads, False, args.seconds, args.speed, True))
     if not args.no_paper_size:
         try:
@@ -177,8 +182,8 @@ def bench_main(args) -> int:
                 print("bench: exporting and quantizing the paper-size encoder (random weights) ...", file=sys.stderr)
                 pkg = str(paper_size_package(Path(tmp), str(args.recording)))
                 report["paper_size"] = {
-                    "float": _block(str(args.recording), pkg, threads, False, args.seconds, args.speed, False),
-                    "int8": _block(str(args.recording), pkg, threads, True, args.seconds, args.speed, False),
+                    "float": _block(str(args.recording), pkg, paper_threads, False, args.seconds, args.speed, False),
+                    "int8": _block(str(args.recording), pkg, paper_threads, True, args.seconds, args.speed, False),
                 }
         except ImportError as e:
             report["paper_size"] = {"error": f"needs PyTorch and onnx to make the encoder ({e})"}

@@ -322,7 +322,10 @@ def build_parser() -> argparse.ArgumentParser:
                                       "encoder (docs/performance.md)")
     be.add_argument("--model", type=Path, default=Path("models/default"))
     be.add_argument("--recording", type=Path, default=Path("tests/fixtures/sim-real"))
-    be.add_argument("--threads", type=int, default=0, help="ONNX Runtime intra-op threads (0: one per CPU)")
+    be.add_argument("--threads", type=int, default=0,
+                    help="ONNX Runtime intra-op threads for --model (0: one CPU fewer than there are, at least one)")
+    be.add_argument("--paper-threads", type=int, default=0,
+                    help="ONNX Runtime intra-op threads for the paper-size encoder (0: one per CPU)")
     be.add_argument("--seconds", type=float, default=4.0, help="measuring time per figure")
     be.add_argument("--speed", type=float, default=1.0, help="real-time replay speed factor")
     be.add_argument("--no-paper-size", action="store_true", help="skip the paper-size encoder (needs PyTorch)")

@@ -4,11 +4,13 @@
 /// of what it dropped (Monado's u_sink_queue, depthai's LockingQueue).
 #pragma once
 
+#include <atomic>
 #include <chrono>
 #include <condition_variable>
 #include <cstdint>
 #include <mutex>
 #include <optional>
+#include <thread>
 #include <utility>
 #include <vector>
 
@@ -49,15 +51,24 @@ class BoundedQueue {
     ring_[(head_ + size_) % ring_.size()] = std::move(item);
     ++size_;
     ++pushed_;
+    available_.store(true, std::memory_order_release);
     lock.unlock();
     not_empty_.notify_one();
     return true;
   }
 
   /// The oldest item; waits at most `timeout`. Empty on timeout, and once the queue is closed and
-  /// drained (check closed() to tell the two apart).
+  /// drained (check closed() to tell the two apart). With `spin`, an empty queue is first watched for
+  /// that long without sleeping (yielding the core): a hand-over that comes within it costs neither
+  /// side a sleep and a wake-up, which on a busy or virtualized machine take tens of microseconds.
   template <typename Rep, typename Period>
-  std::optional<T> pop(std::chrono::duration<Rep, Period> timeout) {
+  std::optional<T> pop(std::chrono::duration<Rep, Period> timeout, std::chrono::nanoseconds spin = {}) {
+    if (spin.count() > 0 && !available_.load(std::memory_order_acquire)) {
+      const auto until = std::chrono::steady_clock::now() + spin;
+      while (!available_.load(std::memory_order_acquire) && std::chrono::steady_clock::now() < until) {
+        std::this_thread::yield();
+      }
+    }
     std::unique_lock<std::mutex> lock(mutex_);
     if (!not_empty_.wait_for(lock, timeout, [&] { return closed_ || size_ > 0; }) || size_ == 0) {
       return std::nullopt;
@@ -75,6 +86,7 @@ class BoundedQueue {
     {
       std::lock_guard<std::mutex> lock(mutex_);
       closed_ = true;
+      available_.store(true, std::memory_order_release);  // a spinning pop() goes to look
     }
     not_empty_.notify_all();
     not_full_.notify_all();
@@ -105,6 +117,7 @@ class BoundedQueue {
     ring_[head_] = T();  // release what the slot held (a frame goes back to its pool)
     head_ = (head_ + 1) % ring_.size();
     --size_;
+    available_.store(size_ > 0 || closed_, std::memory_order_release);
   }
 
   std::vector<T> ring_;
@@ -112,6 +125,7 @@ class BoundedQueue {
   std::size_t head_ = 0;
   std::size_t size_ = 0;
   bool closed_ = false;
+  std::atomic<bool> available_{false};  ///< size_ > 0 || closed_, for pop()'s spin (written under the lock)
   std::uint64_t dropped_ = 0;
   std::uint64_t pushed_ = 0;
   mutable std::mutex mutex_;

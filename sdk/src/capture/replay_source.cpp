@@ -4,6 +4,10 @@
 #include <cstring>
 #include <mutex>
 #include <thread>
+
+#if defined(__linux__)
+#include <pthread.h>
+#endif
 #include <time.h>
 
 #include "hmdtrack/error.hpp"
@@ -155,7 +159,12 @@ std::vector<SourceCamera> ReplaySource::cameras() const {
 void ReplaySource::start(FrameSink sink) {
   if (impl_->thread.joinable()) throw Error("ReplaySource: already started");
   impl_->stop.store(false);
-  impl_->thread = std::thread([this, sink = std::move(sink)] { impl_->run(sink); });
+  impl_->thread = std::thread([this, sink = std::move(sink)] {
+#if defined(__linux__)
+    pthread_setname_np(pthread_self(), "hmdtrack-replay");
+#endif
+    impl_->run(sink);
+  });
 }
 
 void ReplaySource::stop() {

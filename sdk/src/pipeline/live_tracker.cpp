@@ -5,6 +5,10 @@
 #include <cmath>
 #include <mutex>
 #include <thread>
+
+#if defined(__linux__)
+#include <pthread.h>
+#endif
 #include <vector>
 
 #include "hmdtrack/error.hpp"
@@ -19,6 +23,15 @@ std::size_t role_index(CameraRole role) { return static_cast<std::size_t>(role);
 EncoderOptions with_slots(EncoderOptions options, int slots) {
   options.input_slots = slots;
   return options;
+}
+
+/// Names the calling thread for top -H, perf and gdb (Linux: at most 15 characters).
+void name_this_thread(const char* name) {
+#if defined(__linux__)
+  pthread_setname_np(pthread_self(), name);
+#else
+  (void)name;
+#endif
 }
 
 /// The pipeline thread's way out when the input slots are closed (stop(), or inference failed).
@@ -89,6 +102,15 @@ struct LiveTracker::Impl {
     std::array<std::int64_t, 3> skew_ns{};
   };
   std::array<Staged, kSlots> staged;
+  // With EncoderOptions::spin (deterministic replay) the two stages hand slots over by watching the
+  // queue for a while before sleeping, as ONNX Runtime's own threads spin between runs — when ONNX
+  // Runtime's threads leave a core for it (a spinning stage beside an encoder on every core only
+  // takes cycles from it). Live, they sleep at once and leave the cores to capture.
+  std::chrono::nanoseconds spin_ns{0};
+  static bool spins(const EncoderOptions& e) {
+    const int cores = static_cast<int>(std::thread::hardware_concurrency());
+    return e.spin && e.intra_op_threads > 0 && e.intra_op_threads < cores;
+  }
   BoundedQueue<LiveResult> results;
   std::function<void(const LiveResult&)> callback;
   std::vector<std::shared_ptr<ResultSink>> sinks;
@@ -133,6 +155,7 @@ struct LiveTracker::Impl {
         capture(opts.capture_queue, opts.capture_policy),
         free_slots(kSlots, DropPolicy::block),
         ready_slots(kSlots, DropPolicy::block),
+        spin_ns(spins(opts.encoder) ? std::chrono::microseconds(500) : std::chrono::microseconds(0)),
         results(opts.result_queue, DropPolicy::drop_oldest) {
     const ModelManifest& m = package.manifest();
     if (m.y_dim > LiveResult::kMaxCode || m.z_dim > LiveResult::kMaxCode) {
@@ -184,7 +207,7 @@ struct LiveTracker::Impl {
   void infer() {
     try {
       while (true) {
-        auto slot = ready_slots.pop(std::chrono::milliseconds(50));
+        auto slot = ready_slots.pop(std::chrono::milliseconds(50), spin_ns);
         if (!slot) {
           if (ready_slots.closed()) break;
           continue;
@@ -219,7 +242,7 @@ struct LiveTracker::Impl {
 
   /// Pipeline thread: preprocesses a synchronized set into a free input slot and hands it on.
   void process(const SyncedSet& set, Timestamp arrived) {
-    auto slot = free_slots.pop(std::chrono::hours(24));  // at most one encoder run away
+    auto slot = free_slots.pop(std::chrono::hours(24), spin_ns);  // at most one encoder run away
     if (!slot) {
       if (free_slots.closed()) throw StopStaging{};
       throw Error("LiveTracker: internal: no input slot came back");
@@ -310,8 +333,14 @@ void LiveTracker::start() {
   // ONNX Runtime's first runs allocate and plan; done here, not on the first camera frames.
   for (int i = 0; i < 3; ++i) d.encoder.run(i % Impl::kSlots);
   for (int slot = 0; slot < Impl::kSlots; ++slot) d.free_slots.push(slot);
-  d.inference = std::thread([&d] { d.infer(); });
-  d.pipeline = std::thread([&d] { d.run(); });
+  d.inference = std::thread([&d] {
+    name_this_thread("hmdtrack-infer");
+    d.infer();
+  });
+  d.pipeline = std::thread([&d] {
+    name_this_thread("hmdtrack-sync");
+    d.run();
+  });
   d.source->start([&d](FrameRef frame) { d.capture.push(std::move(frame)); });
 }
 
