@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <future>
 #include <mutex>
 #include <thread>
 
@@ -330,13 +331,29 @@ void LiveTracker::add_sink(std::shared_ptr<ResultSink> sink) { impl_->sinks.push
 void LiveTracker::start() {
   Impl& d = *impl_;
   if (d.pipeline.joinable()) throw Error("LiveTracker: already started");
-  // ONNX Runtime's first runs allocate and plan; done here, not on the first camera frames.
-  for (int i = 0; i < 3; ++i) d.encoder.run(i % Impl::kSlots);
   for (int slot = 0; slot < Impl::kSlots; ++slot) d.free_slots.push(slot);
-  d.inference = std::thread([&d] {
+  // ONNX Runtime's first runs allocate and plan, some of it per thread (a first run on a new thread
+  // took 30 ms where the next took 0.2): they are made on the inference thread itself, and the source
+  // starts only once they are done, not on the first camera frames.
+  std::promise<void> warm;
+  std::future<void> warmed = warm.get_future();
+  d.inference = std::thread([&d, &warm] {
     name_this_thread("hmdtrack-infer");
+    try {
+      for (int i = 0; i < 3 * Impl::kSlots; ++i) d.encoder.run(i % Impl::kSlots);
+      warm.set_value();
+    } catch (...) {
+      warm.set_exception(std::current_exception());
+      return;
+    }
     d.infer();
   });
+  try {
+    warmed.get();
+  } catch (...) {
+    d.inference.join();
+    throw;
+  }
   d.pipeline = std::thread([&d] {
     name_this_thread("hmdtrack-sync");
     d.run();
