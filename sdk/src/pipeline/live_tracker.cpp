@@ -6,11 +6,11 @@
 #include <future>
 #include <mutex>
 #include <thread>
+#include <vector>
 
 #if defined(__linux__)
 #include <pthread.h>
 #endif
-#include <vector>
 
 #include "hmdtrack/error.hpp"
 #include "hmdtrack/model_package.hpp"
@@ -331,13 +331,13 @@ void LiveTracker::add_sink(std::shared_ptr<ResultSink> sink) { impl_->sinks.push
 void LiveTracker::start() {
   Impl& d = *impl_;
   if (d.pipeline.joinable()) throw Error("LiveTracker: already started");
-  for (int slot = 0; slot < Impl::kSlots; ++slot) d.free_slots.push(slot);
   // ONNX Runtime's first runs allocate and plan, some of it per thread (a first run on a new thread
   // took 30 ms where the next took 0.2): they are made on the inference thread itself, and the source
-  // starts only once they are done, not on the first camera frames.
-  std::promise<void> warm;
-  std::future<void> warmed = warm.get_future();
-  d.inference = std::thread([&d, &warm] {
+  // starts only once they are done, not on the first camera frames. (The thread owns the promise: it
+  // may still be inside set_value() when this function has returned.)
+  std::promise<void> promise;
+  std::future<void> warmed = promise.get_future();
+  d.inference = std::thread([&d, warm = std::move(promise)]() mutable {
     name_this_thread("hmdtrack-infer");
     try {
       for (int i = 0; i < 3 * Impl::kSlots; ++i) d.encoder.run(i % Impl::kSlots);
@@ -354,6 +354,7 @@ void LiveTracker::start() {
     d.inference.join();
     throw;
   }
+  for (int slot = 0; slot < Impl::kSlots; ++slot) d.free_slots.push(slot);
   d.pipeline = std::thread([&d] {
     name_this_thread("hmdtrack-sync");
     d.run();
