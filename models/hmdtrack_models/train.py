@@ -155,13 +155,13 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
             optimizer.zero_grad()
             if config.baseline:
                 # Through the (DDP-wrapped) model, so that gradients are averaged across ranks too.
-                out = trained(H, R, sample=False, decode=False)
-                loss = (((z - out["z_hat"]) / out["z_scale"]) ** 2).sum() / z.shape[0]
+                result = trained(H, R, sample=False, decode=False)
+                loss = (((z - result["z_hat"]) / result["z_scale"]) ** 2).sum() / z.shape[0]
                 parts = {"H": torch.tensor(0.0), "A": loss.detach(), "KL": torch.tensor(0.0)}
             else:
-                out = trained(H, R, generator=g)
+                result = trained(H, R, generator=g)
                 # D reconstructs the images as the encoder sees them: standardized per pixel.
-                loss, parts = loss_eq9(out["H"], out, z, synthetic=1 - R,
+                loss, parts = loss_eq9(result["H"], result, z, synthetic=1 - R,
                                        lambdas=(LAMBDA_H, config.lambda_a, LAMBDA_Y))
             loss.backward()
             optimizer.step()
