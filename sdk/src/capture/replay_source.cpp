@@ -5,15 +5,13 @@
 #include <mutex>
 #include <thread>
 
-#if defined(__linux__)
-#include <pthread.h>
-#endif
 #include <time.h>
 
 #include "hmdtrack/error.hpp"
 #include "hmdtrack/image.hpp"
 #include "hmdtrack/recording.hpp"
 #include "hmdtrack/source.hpp"
+#include "util/thread_name.hpp"
 
 namespace hmdtrack {
 
@@ -160,9 +158,7 @@ void ReplaySource::start(FrameSink sink) {
   if (impl_->thread.joinable()) throw Error("ReplaySource: already started");
   impl_->stop.store(false);
   impl_->thread = std::thread([this, sink = std::move(sink)] {
-#if defined(__linux__)
-    pthread_setname_np(pthread_self(), "hmdtrack-replay");
-#endif
+    detail::name_this_thread("hmdtrack-replay");
     impl_->run(sink);
   });
 }

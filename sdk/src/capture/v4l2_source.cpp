@@ -15,6 +15,7 @@
 #include <thread>
 
 #include "hmdtrack/error.hpp"
+#include "util/thread_name.hpp"
 
 namespace hmdtrack {
 
@@ -278,7 +279,10 @@ void V4l2Source::start(FrameSink sink) {
   }
   for (auto& s : streams_) {
     Stream* stream = s.get();
-    stream->thread = std::thread([stream, sink] { stream->run(sink); });
+    stream->thread = std::thread([stream, sink] {
+      detail::name_this_thread("hmdtrack-v4l2");
+      stream->run(sink);
+    });
   }
 }
 

@@ -8,12 +8,9 @@
 #include <thread>
 #include <vector>
 
-#if defined(__linux__)
-#include <pthread.h>
-#endif
-
 #include "hmdtrack/error.hpp"
 #include "hmdtrack/model_package.hpp"
+#include "util/thread_name.hpp"
 
 namespace hmdtrack {
 
@@ -24,15 +21,6 @@ std::size_t role_index(CameraRole role) { return static_cast<std::size_t>(role);
 EncoderOptions with_slots(EncoderOptions options, int slots) {
   options.input_slots = slots;
   return options;
-}
-
-/// Names the calling thread for top -H, perf and gdb (Linux: at most 15 characters).
-void name_this_thread(const char* name) {
-#if defined(__linux__)
-  pthread_setname_np(pthread_self(), name);
-#else
-  (void)name;
-#endif
 }
 
 /// The pipeline thread's way out when the input slots are closed (stop(), or inference failed).
@@ -117,7 +105,6 @@ struct LiveTracker::Impl {
   std::vector<std::shared_ptr<ResultSink>> sinks;
   std::thread pipeline;
   std::thread inference;
-  std::atomic<bool> stopping{false};
   std::atomic<bool> finished{false};
   std::atomic<std::uint64_t> frames_in{0};
   mutable std::mutex failure_mutex;
@@ -338,7 +325,7 @@ void LiveTracker::start() {
   std::promise<void> promise;
   std::future<void> warmed = promise.get_future();
   d.inference = std::thread([&d, warm = std::move(promise)]() mutable {
-    name_this_thread("hmdtrack-infer");
+    detail::name_this_thread("hmdtrack-infer");
     try {
       for (int i = 0; i < 3 * Impl::kSlots; ++i) d.encoder.run(i % Impl::kSlots);
       warm.set_value();
@@ -356,7 +343,7 @@ void LiveTracker::start() {
   }
   for (int slot = 0; slot < Impl::kSlots; ++slot) d.free_slots.push(slot);
   d.pipeline = std::thread([&d] {
-    name_this_thread("hmdtrack-sync");
+    detail::name_this_thread("hmdtrack-sync");
     d.run();
   });
   d.source->start([&d](FrameRef frame) { d.capture.push(std::move(frame)); });
