@@ -96,34 +96,13 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     step = 0
     ckpt_path = out / CHECKPOINT
-    # A regresses standardized z (TrackingVAE): z's per-dimension means spread far more than z varies
-    # within a dimension, and its spread differs by dimension.
-    with torch.no_grad():
-        z_syn = data.z[syn_idx].astype(np.float64)
-        model.z_mean.copy_(torch.from_numpy(z_syn.mean(axis=0)))
-        model.z_scale.copy_(torch.from_numpy(np.maximum(z_syn.std(axis=0), 1e-6)))
-    # Each modality's per-pixel statistics (HeadsetEncoder.standardize), measured on its training
-    # frames as augmentation moves them (the encoder sees them moved in training, and the headset's
-    # slip moves them at run time: a pixel that is background in every frame as recorded is not in
-    # every frame as seen). The baseline never sees a real frame: it standardizes real ones as synthetic.
-    g_stats = torch.Generator().manual_seed(config.seed)
-
-    def statistics(x):
-        if config.augment:
-            x = np.concatenate([augment(torch.from_numpy(x[i:i + 1024]), g_stats).numpy()
-                                for i in range(0, len(x), 1024)])
-        return pixel_statistics(x)
-
-    for role in ROLES:
-        synthetic = statistics(data.inputs[role][syn_idx])
-        model.encoder.set_pixel_statistics(role, "synthetic", *synthetic)
-        model.encoder.set_pixel_statistics(
-            role, "real", *(statistics(data.inputs[role][real_idx]) if len(real_idx) else synthetic))
-    if resume and ckpt_path.exists():
+    if resume and ckpt_path.exists():  # the measured statistics come back with the checkpoint's buffers
         state = torch.load(ckpt_path, map_location=device)
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         step = state["step"]
+    else:
+        _measure_statistics(model, data, syn_idx, real_idx, config)
     trained = model
     if world > 1:
         # The baseline leaves the decoder out of its loss: DDP must not wait for its gradients.
@@ -183,6 +162,33 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     if world > 1:
         torch.distributed.barrier()
     return ckpt_path
+
+
+def _measure_statistics(model: TrackingVAE, data: FrameSet, syn_idx, real_idx, config: TrainConfig) -> None:
+    """The buffers a run starts with, measured on its training frames."""
+    # A regresses standardized z (TrackingVAE): z's per-dimension means spread far more than z varies
+    # within a dimension, and its spread differs by dimension.
+    with torch.no_grad():
+        z_syn = data.z[syn_idx].astype(np.float64)
+        model.z_mean.copy_(torch.from_numpy(z_syn.mean(axis=0)))
+        model.z_scale.copy_(torch.from_numpy(np.maximum(z_syn.std(axis=0), 1e-6)))
+    # Each modality's per-pixel statistics (HeadsetEncoder.standardize), measured on its training
+    # frames as augmentation moves them (the encoder sees them moved in training, and the headset's
+    # slip moves them at run time: a pixel that is background in every frame as recorded is not in
+    # every frame as seen). The baseline never sees a real frame: it standardizes real ones as synthetic.
+    g_stats = torch.Generator().manual_seed(config.seed)
+
+    def statistics(x):
+        if config.augment:
+            x = np.concatenate([augment(torch.from_numpy(x[i:i + 1024]), g_stats).numpy()
+                                for i in range(0, len(x), 1024)])
+        return pixel_statistics(x)
+
+    for role in ROLES:
+        synthetic = statistics(data.inputs[role][syn_idx])
+        model.encoder.set_pixel_statistics(role, "synthetic", *synthetic)
+        model.encoder.set_pixel_statistics(
+            role, "real", *(statistics(data.inputs[role][real_idx]) if len(real_idx) else synthetic))
 
 
 def _batch(data: FrameSet, syn_idx, real_idx, config: TrainConfig, g: torch.Generator) -> dict:
