@@ -117,30 +117,34 @@ def _dump_inputs(args: argparse.Namespace) -> None:
     print(f"wrote the encoder inputs of {n} headset frames to {out}", file=sys.stderr)
 
 
-def _export(args: argparse.Namespace) -> int:
+def _models(command: str, module: str, needs: str = "PyTorch"):
+    """hmdtrack_models.<module>, or None once the user is told what is missing (torch is optional)."""
+    import importlib
+
     try:
-        from hmdtrack_models.export import export_main
-    except ImportError as e:  # torch is an optional dependency
-        print(f"hmdtrack export needs PyTorch and onnx (pip install 'hmdtrack[models]'): {e}", file=sys.stderr)
-        return 2
-    return export_main(args)
+        return importlib.import_module(f"hmdtrack_models.{module}")
+    except ImportError as e:
+        print(f"hmdtrack {command} needs {needs} (pip install 'hmdtrack[models]'): {e}", file=sys.stderr)
+        return None
+
+
+def _export(args: argparse.Namespace) -> int:
+    export = _models("export", "export", "PyTorch and onnx")
+    return 2 if export is None else export.export_main(args)
 
 
 def _train(args: argparse.Namespace) -> int:
-    try:
-        from hmdtrack_models.train import TrainConfig, train
-    except ImportError as e:  # torch is an optional dependency
-        print(f"hmdtrack train needs PyTorch (pip install 'hmdtrack[models]'): {e}", file=sys.stderr)
+    training = _models("train", "train")
+    if training is None:
         return 2
-
-    config = TrainConfig(real=[str(p) for p in args.real], synthetic=[str(p) for p in args.synthetic],
-                         out=str(args.out), steps=args.steps, batch=args.batch, lr=args.lr, seed=args.seed,
-                         input_size=args.input_size, base_width=args.base_width, kernel_size=args.kernel_size,
-                         decoder_width=args.decoder_width, device=args.device,
-                         checkpoint_every=args.checkpoint_every, baseline=args.baseline, threads=args.threads,
-                         lambda_a=args.lambda_a)
+    config = training.TrainConfig(
+        real=[str(p) for p in args.real], synthetic=[str(p) for p in args.synthetic], out=str(args.out),
+        steps=args.steps, batch=args.batch, lr=args.lr, seed=args.seed, input_size=args.input_size,
+        base_width=args.base_width, kernel_size=args.kernel_size, decoder_width=args.decoder_width,
+        device=args.device, checkpoint_every=args.checkpoint_every, baseline=args.baseline, threads=args.threads,
+        lambda_a=args.lambda_a)
     try:
-        path = train(config, resume=args.resume, progress=not args.quiet)
+        path = training.train(config, resume=args.resume, progress=not args.quiet)
     except ValueError as e:
         print(f"hmdtrack train: {e}", file=sys.stderr)
         return 2
@@ -196,12 +200,10 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _translate(args: argparse.Namespace) -> int:
-    try:
-        from hmdtrack_models.translate import translate
-    except ImportError as e:  # torch is an optional dependency
-        print(f"hmdtrack translate needs PyTorch (pip install 'hmdtrack[models]'): {e}", file=sys.stderr)
+    translation = _models("translate", "translate")
+    if translation is None:
         return 2
-    print(f"wrote {translate(args.model, args.recording, args.out, args.frames)}", file=sys.stderr)
+    print(f"wrote {translation.translate(args.model, args.recording, args.out, args.frames)}", file=sys.stderr)
     return 0
 
 
