@@ -3,13 +3,18 @@
 // against the single-threaded replay tracker, teardown under load, allocations on the hot path.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <new>
+#include <stdexcept>
+#include <string>
 #include <thread>
+#include <vector>
 
+#include "hmdtrack/encoder.hpp"
 #include "hmdtrack/error.hpp"
 #include "hmdtrack/frame.hpp"
 #include "hmdtrack/live_tracker.hpp"
@@ -296,6 +301,67 @@ TEST(LiveTracker, PushedFramesAndNoAllocationPerFrame) {
   ASSERT_TRUE(live.latest(newest));
   EXPECT_EQ(newest.sequence, 59u);
   live.stop();
+}
+
+TEST(Encoder, EachSlotKeepsItsOwnInputsAndOutputs) {
+  ModelPackage package = ModelPackage::load(kModel);
+  Encoder one(package, base_options().encoder);
+  EncoderOptions three_slots = base_options().encoder;
+  three_slots.slots = 3;
+  Encoder three(package, three_slots);
+  ASSERT_EQ(three.slots(), 3);
+  const int ny = three.y_dim();
+  std::vector<std::vector<float>> expected;
+  for (int slot = 0; slot < 3; ++slot) {  // three different headset frames: constant images 0.1, 0.4, 0.7
+    for (CameraRole role : kHeadsetRoles) {
+      std::fill_n(one.input(role), one.input_size(role), 0.1f + 0.3f * static_cast<float>(slot));
+      std::fill_n(three.input(role, slot), three.input_size(role), 0.1f + 0.3f * static_cast<float>(slot));
+    }
+    one.run();
+    expected.emplace_back(one.mu(), one.mu() + ny);
+  }
+  for (int slot : {2, 0, 1}) three.run(slot);
+  for (int slot = 0; slot < 3; ++slot) {
+    for (int i = 0; i < ny; ++i) ASSERT_EQ(three.mu(slot)[i], expected[static_cast<std::size_t>(slot)][static_cast<std::size_t>(i)]) << slot << " " << i;
+  }
+  EXPECT_NE(expected[0][0], expected[1][0]);
+  EXPECT_THROW(three.input(CameraRole::mouth, 3), std::out_of_range);
+}
+
+TEST(LiveTracker, ACallbacksErrorEndsTheRunAndReachesTheCaller) {
+  LiveTrackerOptions options = base_options();
+  options.capture_policy = DropPolicy::block;
+  ReplayOptions replay;
+  replay.loop = true;
+  LiveTracker live(std::make_unique<ReplaySource>(kRecording, replay), kModel, options);
+  std::atomic<int> calls{0};
+  live.on_result([&](const LiveResult& r) {
+    ++calls;
+    if (r.sequence == 5) throw Error("the integrator's callback failed");
+  });
+  live.start();
+  const auto deadline = std::chrono::steady_clock::now() + 10s;
+  std::string error;
+  LiveResult r;
+  try {
+    while (std::chrono::steady_clock::now() < deadline) {
+      if (live.finished()) break;
+      live.next(r, 10ms);
+    }
+  } catch (const Error& e) {
+    error = e.what();
+  }
+  if (error.empty()) {  // finished() saw the end first: next() or finished() still says why
+    try {
+      live.finished();
+      live.next(r, 0ns);
+    } catch (const Error& e) {
+      error = e.what();
+    }
+  }
+  EXPECT_EQ(error, "the integrator's callback failed");
+  live.stop();  // returns: the stages behind the failed one have run dry
+  EXPECT_EQ(calls.load(), 6);
 }
 
 TEST(LiveTracker, StartsAndStopsUnderLoadWithoutHangingOrLeaking) {

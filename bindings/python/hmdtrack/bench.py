@@ -48,18 +48,17 @@ def encoder_gflop(onnx_path: str) -> float:
 
 
 def _ort_only(package: ModelPackage, threads: int, int8: bool, seconds: float) -> list[float]:
-    """Bare ONNX Runtime through the core's encoder (inputs pre-bound): ms per run."""
+    """Bare ONNX Runtime: the core's encoder run back to back on bound input tensors, timed in C++
+    (no Python, copy or result between runs): ms per run."""
     enc = Encoder(package, intra_op_threads=threads, int8=int8)
     shapes = {i["role"]: (i["height"], i["width"]) for i in package.inputs}
     x = {r: np.random.default_rng(0).random(shapes[r], dtype=np.float32) for r in ROLES}
-    for _ in range(5):
-        enc.run(x["mouth"], x["eye_left"], x["eye_right"])
-    times = []
+    enc.run(x["mouth"], x["eye_left"], x["eye_right"])  # binds the inputs
+    enc.time_runs(5)
+    times: list[float] = []
     end = time.perf_counter() + seconds
     while time.perf_counter() < end or len(times) < 20:
-        t0 = time.perf_counter()
-        enc.run(x["mouth"], x["eye_left"], x["eye_right"])
-        times.append((time.perf_counter() - t0) * 1e3)
+        times.extend(enc.time_runs(10).tolist())
     return times
 
 
@@ -139,16 +138,30 @@ def _python_peer(recording: str, model: str, threads: int, seconds: float) -> fl
     return n / (time.perf_counter() - t0)
 
 
+OVERHEAD_ROUNDS = 4  # bare ORT and the pipeline alternate: each ratio compares two adjacent windows
+
+
 def _block(recording: str, model: str, threads: int, int8: bool, seconds: float, speed: float,
            peer: bool) -> dict:
+    """One model's figures. The overhead ratio is the median over rounds of (pipeline time per frame /
+    bare ORT mean) with the two measured one right after the other in each round: on a shared machine
+    bare ORT's own speed moves between minutes by as much as the whole overhead, so figures taken far
+    apart do not compare."""
     package = ModelPackage.load(model)
-    ort_ms = _ort_only(package, threads, int8, seconds)
-    fps = _deterministic(recording, model, threads, int8, seconds)
+    ort_ms: list[float] = []
+    rates, ratios = [], []
+    for _ in range(OVERHEAD_ROUNDS):
+        window = _ort_only(package, threads, int8, seconds / OVERHEAD_ROUNDS)
+        rate = _deterministic(recording, model, threads, int8, seconds / OVERHEAD_ROUNDS)
+        ort_ms += window
+        rates.append(rate)
+        ratios.append((1000.0 / rate) / float(np.mean(window)))
     gflop = encoder_gflop(str(package.encoder_path()))  # the float graph: the int8 one does the same work
     p50 = float(np.percentile(ort_ms, 50))
+    fps = float(np.median(rates))
     out = {"model": model, "encoder": "int8" if int8 else "float", "intra_op_threads": threads,
            "fps_deterministic": fps, "ort_only_ms_p50": p50, "ort_only_ms_mean": float(np.mean(ort_ms)),
-           "overhead_ratio": (1000.0 / fps) / float(np.mean(ort_ms)),
+           "overhead_ratio": float(np.median(ratios)), "overhead_ratio_rounds": ratios,
            "gflop_per_frame": gflop, "achieved_gflops": gflop / (p50 / 1e3)}
     out.update(_realtime(recording, model, threads, int8, seconds, speed))
     if peer:

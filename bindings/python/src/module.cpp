@@ -323,7 +323,22 @@ NB_MODULE(_core, m) {
             const size_t n = static_cast<size_t>(e.y_dim());
             return nb::make_tuple(to_numpy(std::vector<float>(e.mu(), e.mu() + n)),
                                   to_numpy(std::vector<float>(e.log_sigma(), e.log_sigma() + n)));
-          }, "mouth"_a, "eye_left"_a, "eye_right"_a, "(mu_y, log_sigma_y) for one headset frame of input tensors.");
+          }, "mouth"_a, "eye_left"_a, "eye_right"_a, "(mu_y, log_sigma_y) for one headset frame of input tensors.")
+      .def("time_runs", [](Encoder& e, int runs) {
+            if (runs < 1) throw Error("Encoder.time_runs: runs must be at least 1");
+            std::vector<double> ms(static_cast<size_t>(runs));
+            {
+              nb::gil_scoped_release release;
+              for (double& t : ms) {
+                const Timestamp t0 = monotonic_now();
+                e.run();
+                t = static_cast<double>(monotonic_now() - t0) / 1e6;
+              }
+            }
+            return to_numpy(std::move(ms));
+          }, "runs"_a,
+          "Bare ONNX Runtime: `runs` back-to-back runs on the inputs of the last run() (bound tensors, "
+          "timed in C++, no Python between them); milliseconds per run.");
 
   nb::class_<HeadsetFrameReader>(m, "HeadsetFrames",
                                  "Deterministic replay of a recording as synced, preprocessed headset frames: exactly "

@@ -21,13 +21,14 @@ struct EncoderOptions {
   /// ONNX Runtime's intra-op threads spin between runs (fastest back-to-back runs) or sleep (they
   /// leave the cores to capture and everything else between camera frames: the live default).
   bool spin = true;
-  /// Sets of input tensors: with two, one can be written while the encoder runs on the other
-  /// (the live tracker's preprocessing overlaps inference so).
-  int input_slots = 1;
+  /// Sets of input and output tensors: with several, one can be written and another read while the
+  /// encoder runs on a third (the live tracker's preprocessing and delivery overlap inference so).
+  int slots = 1;
 };
 
 /// @brief One ONNX Runtime session over preallocated input and output tensors: the caller writes
-/// the inputs in place (input()), run() fills mu() and log_sigma(). Nothing is allocated per run.
+/// the inputs of a slot in place (input()), run() fills that slot's mu() and log_sigma(). Nothing is
+/// allocated per run.
 class Encoder {
  public:
   Encoder(const ModelPackage& package, const EncoderOptions& options = {});
@@ -35,14 +36,15 @@ class Encoder {
   Encoder(const Encoder&) = delete;
   Encoder& operator=(const Encoder&) = delete;
 
-  /// The [1, 1, H, W] input tensor of `role` in input slot `slot`, to be written before run(slot).
+  /// The [1, 1, H, W] input tensor of `role` in slot `slot`, to be written before run(slot).
   float* input(CameraRole role, int slot = 0);
   std::size_t input_size(CameraRole role) const;
-  /// Runs on the inputs of `slot`; one run at a time (mu() and log_sigma() are one set).
+  /// Runs on the inputs of `slot` into its outputs; one run at a time.
   void run(int slot = 0);
-  int input_slots() const;
-  const float* mu() const;
-  const float* log_sigma() const;
+  int slots() const;
+  /// mu_y and log sigma_y [y_dim] of the last run on `slot`.
+  const float* mu(int slot = 0) const;
+  const float* log_sigma(int slot = 0) const;
   int y_dim() const;
   /// The execution provider the session runs on (cpu after a fallback).
   const std::string& provider() const;

@@ -60,7 +60,7 @@ struct LiveStats {
   SourceStats source;                ///< pool exhaustion, late frames
 };
 
-/// @brief Receives every result on the inference thread (after the callback).
+/// @brief Receives every result on the delivery thread (after the callback).
 class ResultSink {
  public:
   virtual ~ResultSink() = default;
@@ -106,16 +106,21 @@ struct LiveTrackerOptions {
   /// Live: the capture queue drops its oldest frame when the pipeline falls behind (never stalls the
   /// camera). Deterministic: it blocks the source, so nothing is dropped.
   DropPolicy capture_policy = DropPolicy::drop_oldest;
-  std::size_t capture_queue = 8;
+  /// Frames of all cameras together: 24 is eight per headset camera, 89 ms at 90 Hz, so a stall of the
+  /// process shorter than that (a shared machine's, a page fault's) delays frames instead of losing
+  /// them, and a longer one drops the oldest. The backlog clears fast when the encoder runs in a
+  /// fraction of the frame period; with one that takes most of it, a smaller queue keeps latency down.
+  std::size_t capture_queue = 24;
   std::size_t result_queue = 64;        ///< results kept for next() (oldest dropped when full)
   std::size_t sync_queue = 4;           ///< frames per role the synchronizer holds while waiting
   float min_confidence = 0.05f;
 };
 
-/// @brief Threads: the source's own (capture); the pipeline thread (sync, preprocessing into one of two
-/// input slots); the inference thread (encoder, regressor, delivery), which runs set t while the
-/// pipeline thread preprocesses set t+1. stop() is two-phase: the source stops and the queues close,
-/// the threads are joined; only then is anything freed.
+/// @brief Threads: the source's own (capture); the pipeline thread (sync, preprocessing into one of
+/// three encoder slots); the inference thread (the encoder only); the delivery thread (regressor,
+/// result, callback, sinks). While the encoder runs set t, set t+1 is preprocessed and set t-1
+/// delivered, so neither a slow callback nor a sink holds up inference. stop() is two-phase: the
+/// source stops and the queues close, the threads are joined; only then is anything freed.
 class LiveTracker {
  public:
   LiveTracker(std::unique_ptr<FrameSource> source, const std::filesystem::path& model,
@@ -124,7 +129,7 @@ class LiveTracker {
   LiveTracker(const LiveTracker&) = delete;
   LiveTracker& operator=(const LiveTracker&) = delete;
 
-  /// Called with every result on the inference thread; set before start().
+  /// Called with every result on the delivery thread; set before start().
   void on_result(std::function<void(const LiveResult&)> callback);
   /// Adds a sink (kept alive by the tracker); before start().
   void add_sink(std::shared_ptr<ResultSink> sink);

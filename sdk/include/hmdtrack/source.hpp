@@ -63,7 +63,11 @@ struct ReplayOptions {
   /// Decode every frame once, up front, and deliver from memory: what is measured is then the
   /// pipeline, not PNG decoding (benchmarks).
   bool preload = false;
-  std::size_t pool_buffers = 24;
+  /// Frame buffers: enough for a full capture queue and a synchronizer holding its most of every
+  /// camera (LiveTracker's defaults hold at most 24 + 3 × 5; deterministic replay, 24 + 3 × 17). Real
+  /// time, a frame finding none free is lost, as a live camera's would be; deterministic, the source
+  /// waits for one.
+  std::size_t pool_buffers = 64;
 };
 
 /// @brief Replays the headset cameras of a recording (docs/recording-format.md) in timestamp order.

@@ -112,6 +112,10 @@ struct ReplaySource::Impl {
           }
           const Timestamp host = monotonic_now();
           FrameRef frame = pool.acquire();
+          while (!frame && !options.realtime && !stop.load()) {  // deterministic: the consumer's pace
+            std::this_thread::sleep_for(std::chrono::microseconds(100));
+            frame = pool.acquire();
+          }
           if (!frame) {  // the consumer still holds every buffer: a live camera would lose this frame too
             exhausted.fetch_add(1);
             ++sequence[e.camera];

@@ -87,14 +87,13 @@ struct Encoder::Impl {
   Ort::Session session{nullptr};
   Ort::MemoryInfo memory{nullptr};
   std::vector<std::array<std::vector<float>, 3>> inputs;  // per slot, per role
-  std::vector<float> mu;
-  std::vector<float> log_sigma;
+  std::vector<std::array<std::vector<float>, 2>> outputs;  // per slot: mu_y, log sigma_y
   std::vector<std::string> input_names;  // in role order
   std::vector<const char*> input_name_ptrs;
   std::array<std::string, 2> output_names;
   std::array<const char*, 2> output_name_ptrs{};
   std::vector<std::vector<Ort::Value>> input_values;  // per slot, in input-name order
-  std::vector<Ort::Value> output_values;
+  std::vector<std::vector<Ort::Value>> output_values;  // per slot: mu_y, log sigma_y
   int y_dim = 0;
   std::string provider = "cpu";
   std::string fallback_reason;
@@ -159,11 +158,11 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
     }
 
     const std::array<int64_t, 2> out_shape{1, m.y_dim};
-    d.mu.assign(static_cast<std::size_t>(m.y_dim), 0.0f);
-    d.log_sigma.assign(static_cast<std::size_t>(m.y_dim), 0.0f);
-    if (options.input_slots < 1) throw Error("EncoderOptions: input_slots must be at least 1");
-    d.inputs.resize(static_cast<std::size_t>(options.input_slots));
+    if (options.slots < 1) throw Error("EncoderOptions: slots must be at least 1");
+    d.inputs.resize(static_cast<std::size_t>(options.slots));
     d.input_values.resize(d.inputs.size());
+    d.outputs.resize(d.inputs.size());
+    d.output_values.resize(d.inputs.size());
     for (const ModelInput& in : m.inputs) d.input_names.push_back(in.name);
     for (std::size_t slot = 0; slot < d.inputs.size(); ++slot) {
       for (const ModelInput& in : m.inputs) {
@@ -172,11 +171,13 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
         const std::array<int64_t, 4> shape{1, 1, in.height, in.width};
         d.input_values[slot].push_back(Ort::Value::CreateTensor<float>(d.memory, buffer.data(), buffer.size(), shape.data(), shape.size()));
       }
+      for (std::vector<float>& buffer : d.outputs[slot]) {
+        buffer.assign(static_cast<std::size_t>(m.y_dim), 0.0f);
+        d.output_values[slot].push_back(Ort::Value::CreateTensor<float>(d.memory, buffer.data(), buffer.size(), out_shape.data(), out_shape.size()));
+      }
     }
     for (const std::string& n : d.input_names) d.input_name_ptrs.push_back(n.c_str());
     d.output_name_ptrs = {d.output_names[0].c_str(), d.output_names[1].c_str()};
-    d.output_values.push_back(Ort::Value::CreateTensor<float>(d.memory, d.mu.data(), d.mu.size(), out_shape.data(), out_shape.size()));
-    d.output_values.push_back(Ort::Value::CreateTensor<float>(d.memory, d.log_sigma.data(), d.log_sigma.size(), out_shape.data(), out_shape.size()));
   } catch (const Ort::Exception& e) {
     d.fail(std::string("ONNX Runtime: ") + e.what());
   }
@@ -188,22 +189,23 @@ float* Encoder::input(CameraRole role, int slot) {
   return impl_->inputs.at(static_cast<std::size_t>(slot))[static_cast<std::size_t>(role)].data();
 }
 std::size_t Encoder::input_size(CameraRole role) const { return impl_->inputs[0][static_cast<std::size_t>(role)].size(); }
-int Encoder::input_slots() const { return static_cast<int>(impl_->inputs.size()); }
+int Encoder::slots() const { return static_cast<int>(impl_->inputs.size()); }
 
 void Encoder::run(int slot) {
   Impl& d = *impl_;
   const std::vector<Ort::Value>& inputs = d.input_values.at(static_cast<std::size_t>(slot));
+  std::vector<Ort::Value>& outputs = d.output_values[static_cast<std::size_t>(slot)];
   try {
-    // Outputs are bound to our buffers; ONNX Runtime writes mu_y and log sigma_y in place.
+    // Outputs are bound to the slot's buffers; ONNX Runtime writes mu_y and log sigma_y in place.
     d.session.Run(Ort::RunOptions{nullptr}, d.input_name_ptrs.data(), inputs.data(), inputs.size(),
-                  d.output_name_ptrs.data(), d.output_values.data(), d.output_values.size());
+                  d.output_name_ptrs.data(), outputs.data(), outputs.size());
   } catch (const Ort::Exception& e) {
     d.fail(std::string("ONNX Runtime run failed: ") + e.what());
   }
 }
 
-const float* Encoder::mu() const { return impl_->mu.data(); }
-const float* Encoder::log_sigma() const { return impl_->log_sigma.data(); }
+const float* Encoder::mu(int slot) const { return impl_->outputs.at(static_cast<std::size_t>(slot))[0].data(); }
+const float* Encoder::log_sigma(int slot) const { return impl_->outputs.at(static_cast<std::size_t>(slot))[1].data(); }
 int Encoder::y_dim() const { return impl_->y_dim; }
 
 Regressor::Regressor(std::vector<float> A, std::vector<float> b, int y_dim) : A_(std::move(A)), b_(std::move(b)), y_dim_(y_dim) {

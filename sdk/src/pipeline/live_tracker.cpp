@@ -19,11 +19,11 @@ namespace {
 std::size_t role_index(CameraRole role) { return static_cast<std::size_t>(role); }
 
 EncoderOptions with_slots(EncoderOptions options, int slots) {
-  options.input_slots = slots;
+  options.slots = slots;
   return options;
 }
 
-/// The pipeline thread's way out when the input slots are closed (stop(), or inference failed).
+/// The pipeline thread's way out when the slots are closed (stop(), or inference or delivery failed).
 struct StopStaging {};
 
 /// Frames the synchronizer is holding, per role, in push order, with their sync ids.
@@ -79,13 +79,16 @@ struct LiveTracker::Impl {
   Synchronizer sync;
   std::array<Held, 3> held;
   BoundedQueue<FrameRef> capture;
-  // Two stages over two input slots: the pipeline thread preprocesses set t+1 into one slot while the
-  // inference thread runs the encoder on set t in the other. Slot numbers go round these two queues.
-  static constexpr int kSlots = 2;
+  // Three stages over three encoder slots: the pipeline thread preprocesses set t+1 into one slot
+  // while the inference thread runs the encoder on set t in another and the delivery thread turns set
+  // t-1's outputs into a result in the third; the inference thread does nothing but run the encoder.
+  // Slot numbers go round these three queues.
+  static constexpr int kSlots = 3;
   BoundedQueue<int> free_slots;
-  BoundedQueue<int> ready_slots;
-  struct Staged {  // what the pipeline thread knows of a set, for its result
-    Timestamp timestamp = 0, host_capture_ns = 0, sync_ns = 0, preprocess_ns = 0;
+  BoundedQueue<int> ready_slots;    // preprocessed, for the encoder
+  BoundedQueue<int> encoded_slots;  // encoded, for delivery
+  struct Staged {  // what the earlier stages know of a set, for its result
+    Timestamp timestamp = 0, host_capture_ns = 0, sync_ns = 0, preprocess_ns = 0, encode_ns = 0;
     std::array<Timestamp, 3> frame_timestamps{};
     std::array<std::uint64_t, 3> frame_sequence{};
     std::array<std::int64_t, 3> skew_ns{};
@@ -105,6 +108,7 @@ struct LiveTracker::Impl {
   std::vector<std::shared_ptr<ResultSink>> sinks;
   std::thread pipeline;
   std::thread inference;
+  std::thread delivery;
   std::atomic<bool> finished{false};
   std::atomic<std::uint64_t> frames_in{0};
   mutable std::mutex failure_mutex;
@@ -126,7 +130,7 @@ struct LiveTracker::Impl {
   mutable std::mutex latest_mutex;
   LiveResult latest;
   bool has_latest = false;
-  LiveResult work;  // the result being built (inference thread only)
+  LiveResult work;  // the result being built (delivery thread only)
   mutable std::mutex stats_mutex;
   SyncStats sync_stats;
   std::uint64_t results_count = 0;
@@ -143,6 +147,7 @@ struct LiveTracker::Impl {
         capture(opts.capture_queue, opts.capture_policy),
         free_slots(kSlots, DropPolicy::block),
         ready_slots(kSlots, DropPolicy::block),
+        encoded_slots(kSlots, DropPolicy::block),
         spin_ns(spins(opts.encoder) ? std::chrono::microseconds(500) : std::chrono::microseconds(0)),
         results(opts.result_queue, DropPolicy::drop_oldest) {
     const ModelManifest& m = package.manifest();
@@ -191,7 +196,7 @@ struct LiveTracker::Impl {
     ready_slots.close();  // the inference thread finishes what is staged, then ends the results
   }
 
-  /// The inference thread: encoder, regressor, delivery, for each staged set in order.
+  /// The inference thread: the encoder on each staged set, in order, and nothing else.
   void infer() {
     try {
       while (true) {
@@ -200,11 +205,32 @@ struct LiveTracker::Impl {
           if (ready_slots.closed()) break;
           continue;
         }
-        deliver(*slot);
+        const Timestamp t0 = monotonic_now();
+        encoder.run(*slot);
+        staged[static_cast<std::size_t>(*slot)].encode_ns = monotonic_now() - t0;
+        encoded_slots.push(*slot);
       }
     } catch (...) {
       fail(std::current_exception());
       free_slots.close();  // the pipeline thread must not wait for a slot that will not come back
+    }
+    encoded_slots.close();  // the delivery thread delivers what is encoded, then ends the results
+  }
+
+  /// The delivery thread: regressor, result, callback and sinks for each encoded set, in order.
+  void deliver_all() {
+    try {
+      while (true) {
+        auto slot = encoded_slots.pop(std::chrono::milliseconds(50), spin_ns);
+        if (!slot) {
+          if (encoded_slots.closed()) break;
+          continue;
+        }
+        deliver(*slot);
+      }
+    } catch (...) {
+      fail(std::current_exception());
+      free_slots.close();  // the pipeline thread stops staging; the inference thread then runs dry
     }
     finished.store(true);
     results.close();
@@ -254,12 +280,10 @@ struct LiveTracker::Impl {
     ready_slots.push(*slot);
   }
 
-  /// Inference thread: the encoder on a staged slot, the regressor, the result to everyone.
+  /// Delivery thread: the regressor on an encoded slot, the result to everyone.
   void deliver(int slot) {
     LiveResult& out = work;
     const Staged& st = staged[static_cast<std::size_t>(slot)];
-    const Timestamp t1 = monotonic_now();
-    encoder.run(slot);
     const Timestamp t2 = monotonic_now();
     out.timestamp = st.timestamp;
     out.host_capture_ns = st.host_capture_ns;
@@ -268,10 +292,11 @@ struct LiveTracker::Impl {
     out.frame_timestamps = st.frame_timestamps;
     out.frame_sequence = st.frame_sequence;
     out.skew_ns = st.skew_ns;
-    free_slots.push(slot);  // its inputs are consumed: the pipeline thread may fill it again
+    out.encode_ns = st.encode_ns;
     const int ny = encoder.y_dim();
-    std::copy(encoder.mu(), encoder.mu() + ny, out.y.begin());
-    std::copy(encoder.log_sigma(), encoder.log_sigma() + ny, out.log_sigma.begin());
+    std::copy(encoder.mu(slot), encoder.mu(slot) + ny, out.y.begin());
+    std::copy(encoder.log_sigma(slot), encoder.log_sigma(slot) + ny, out.log_sigma.begin());
+    free_slots.push(slot);  // its outputs are copied: the pipeline thread may fill it again
     regressor.apply(out.y.data(), out.z.data());
     const Timestamp t3 = monotonic_now();
     float var = 0;  // Σ σ², σ² = exp(2 log σ), in float: a mean of 256 needs no more
@@ -285,7 +310,6 @@ struct LiveTracker::Impl {
     out.is_valid = finite && std::isfinite(out.confidence) && out.confidence >= options.min_confidence;
     out.y_dim = ny;
     out.z_dim = regressor.z_dim();
-    out.encode_ns = t2 - t1;
     out.regress_ns = t3 - t2;
     out.host_done_ns = monotonic_now();
     out.latency_ns = out.host_done_ns - out.host_capture_ns;
@@ -341,6 +365,10 @@ void LiveTracker::start() {
     d.inference.join();
     throw;
   }
+  d.delivery = std::thread([&d] {
+    detail::name_this_thread("hmdtrack-deliver");
+    d.deliver_all();
+  });
   for (int slot = 0; slot < Impl::kSlots; ++slot) d.free_slots.push(slot);
   d.pipeline = std::thread([&d] {
     detail::name_this_thread("hmdtrack-sync");
@@ -358,6 +386,8 @@ void LiveTracker::stop() {
   if (d.pipeline.joinable()) d.pipeline.join();
   d.ready_slots.close();  // (the pipeline thread closes it when it ends; here also when it never ran)
   if (d.inference.joinable()) d.inference.join();  // after the sets already staged
+  d.encoded_slots.close();  // (likewise the inference thread's)
+  if (d.delivery.joinable()) d.delivery.join();  // after the sets already encoded
   d.results.close();
   // Every frame goes back to its source now (a pool, the driver, a lender), not when the tracker dies.
   for (auto& h : d.held) h.release_before(std::nullopt);
