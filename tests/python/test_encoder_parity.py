@@ -90,3 +90,14 @@ def test_execution_provider_falls_back_to_cpu_and_says_why(default_model):
     np.testing.assert_array_equal(cuda.run(*x)[0], cpu.run(*x)[0])  # and runs the same
     with pytest.raises(hmdtrack.Error, match="unknown execution provider 'npu'"):
         hmdtrack.Encoder(p, provider="npu")
+
+
+def test_time_runs_times_runs_on_the_bound_inputs(small_package):
+    path, encoder, _, _ = small_package
+    cpp = hmdtrack.Encoder(hmdtrack.ModelPackage.load(str(path)), intra_op_threads=1)
+    x = {r: np.full((1, 1, *encoder.input_sizes[r]), 0.3, np.float32) for r in ROLES}
+    cpp.run(x["mouth"], x["eye_left"], x["eye_right"])
+    ms = cpp.time_runs(4)
+    assert ms.shape == (4,) and (ms > 0).all()
+    with pytest.raises(hmdtrack.Error, match="runs must be at least 1"):
+        cpp.time_runs(0)
