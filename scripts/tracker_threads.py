@@ -3,7 +3,7 @@
 """Where the live tracker's time goes (docs/performance.md).
 
 Deterministic replay: CPU time per headset frame of each of the tracker's threads (hmdtrack-replay,
--sync, -infer, -deliver, from /proc/self/task/*/stat) over a window. Real-time replay (--realtime): per second,
+-sync, -infer, from /proc/self/task/*/stat) over a window. Real-time replay (--realtime): per second,
 the frames dropped and delivered late, and the slowest results' stage timings.
 Usage: .venv/bin/python scripts/tracker_threads.py [--realtime] [--threads 1] [--seconds 4]"""
 

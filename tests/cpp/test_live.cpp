@@ -224,6 +224,11 @@ TEST(LiveTracker, DeterministicReplayGivesTheReplayTrackersResults) {
   }
   const LiveStats s = live.stats();
   EXPECT_EQ(s.frames_in, 172u);
+  // Every result's encoder run is counted, warm-up runs not; their times add up to the total.
+  EXPECT_EQ(s.encoder_runs, got.size());
+  std::uint64_t encode_ns = 0;
+  for (const LiveResult& g : got) encode_ns += static_cast<std::uint64_t>(g.encode_ns);
+  EXPECT_EQ(s.encode_ns, encode_ns);
   EXPECT_EQ(s.capture_dropped, 0u);
   EXPECT_EQ(s.sync.unmatched, (std::array<std::uint64_t, 3>{5, 5, 6}));
 }

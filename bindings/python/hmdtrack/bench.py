@@ -62,20 +62,21 @@ def _ort_only(package: ModelPackage, threads: int, int8: bool, seconds: float) -
     return times
 
 
-def _deterministic(recording: str, model: str, threads: int, int8: bool, seconds: float) -> float:
-    """Headset frames per second of the whole pipeline, frames decoded up front, never dropping. The
-    tracker's own count of results over the window: the figure is the pipeline's, not that of a
-    Python loop taking every result (which would share the cores with it)."""
+def _deterministic(recording: str, model: str, threads: int, int8: bool, seconds: float) -> tuple[float, float]:
+    """Headset frames per second of the whole pipeline, frames decoded up front, never dropping, and
+    the mean time of its encoder runs (ms) over the same window. The tracker's own counts: the figure
+    is the pipeline's, not that of a Python loop taking every result (which would share the cores)."""
     live = LiveTracker.replay(recording, model, loop=True, preload=True, intra_op_threads=threads, int8=int8)
     live.start()
     for _ in range(10):
         live.next(5.0)
-    n0, t0 = live.stats["results"], time.perf_counter()
+    s0, t0 = live.stats, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
         time.sleep(0.05)
-    n1, elapsed = live.stats["results"], time.perf_counter() - t0
+    s1, elapsed = live.stats, time.perf_counter() - t0
     live.stop()
-    return (n1 - n0) / elapsed
+    runs = max(1, s1["encoder_runs"] - s0["encoder_runs"])
+    return (s1["results"] - s0["results"]) / elapsed, (s1["encode_ns"] - s0["encode_ns"]) / runs / 1e6
 
 
 def _realtime(recording: str, model: str, threads: int, int8: bool, seconds: float, speed: float) -> dict:
@@ -138,30 +139,37 @@ def _python_peer(recording: str, model: str, threads: int, seconds: float) -> fl
     return n / (time.perf_counter() - t0)
 
 
-OVERHEAD_ROUNDS = 4  # bare ORT and the pipeline alternate: each ratio compares two adjacent windows
+OVERHEAD_ROUNDS = 8  # bare ORT and the pipeline alternate: each ratio compares two adjacent windows
 
 
 def _block(recording: str, model: str, threads: int, int8: bool, seconds: float, speed: float,
            peer: bool) -> dict:
     """One model's figures. The overhead ratio is the median over rounds of (pipeline time per frame /
     bare ORT mean) with the two measured one right after the other in each round: on a shared machine
-    bare ORT's own speed moves between minutes by as much as the whole overhead, so figures taken far
-    apart do not compare."""
+    bare ORT's own speed moves between seconds by as much as the whole overhead, so figures taken far
+    apart do not compare. The same-window ratio divides the pipeline's time per frame by its own
+    encoder runs' mean over the same window: what the pipeline adds beyond the encoder, immune to
+    that drift (but blind to the encoder running slower inside the pipeline than bare, which the
+    in-pipeline encoder time against bare ORT's shows)."""
     package = ModelPackage.load(model)
     ort_ms: list[float] = []
-    rates, ratios = [], []
+    rates, ratios, same_window, encode_ms = [], [], [], []
     for _ in range(OVERHEAD_ROUNDS):
         window = _ort_only(package, threads, int8, seconds / OVERHEAD_ROUNDS)
-        rate = _deterministic(recording, model, threads, int8, seconds / OVERHEAD_ROUNDS)
+        rate, encode = _deterministic(recording, model, threads, int8, seconds / OVERHEAD_ROUNDS)
         ort_ms += window
         rates.append(rate)
+        encode_ms.append(encode)
         ratios.append((1000.0 / rate) / float(np.mean(window)))
+        same_window.append((1000.0 / rate) / encode)
     gflop = encoder_gflop(str(package.encoder_path()))  # the float graph: the int8 one does the same work
     p50 = float(np.percentile(ort_ms, 50))
     fps = float(np.median(rates))
     out = {"model": model, "encoder": "int8" if int8 else "float", "intra_op_threads": threads,
            "fps_deterministic": fps, "ort_only_ms_p50": p50, "ort_only_ms_mean": float(np.mean(ort_ms)),
            "overhead_ratio": float(np.median(ratios)), "overhead_ratio_rounds": ratios,
+           "overhead_ratio_same_window": float(np.median(same_window)),
+           "pipeline_encode_ms_mean": float(np.median(encode_ms)),
            "gflop_per_frame": gflop, "achieved_gflops": gflop / (p50 / 1e3)}
     out.update(_realtime(recording, model, threads, int8, seconds, speed))
     if peer:

@@ -56,11 +56,13 @@ struct LiveStats {
   std::uint64_t results = 0;
   std::uint64_t capture_dropped = 0; ///< dropped by the capture queue's policy (the pipeline fell behind)
   std::uint64_t results_dropped = 0; ///< results no poller took before the result queue overflowed
+  std::uint64_t encoder_runs = 0;    ///< encoder runs on camera frames (warm-up not counted)
+  std::uint64_t encode_ns = 0;       ///< their total time: the encoder's own share of the pipeline's
   SyncStats sync;                    ///< unmatched, out of order, left at the end, per role
   SourceStats source;                ///< pool exhaustion, late frames
 };
 
-/// @brief Receives every result on the delivery thread (after the callback).
+/// @brief Receives every result on the inference thread (after the callback).
 class ResultSink {
  public:
   virtual ~ResultSink() = default;
@@ -116,11 +118,10 @@ struct LiveTrackerOptions {
   float min_confidence = 0.05f;
 };
 
-/// @brief Threads: the source's own (capture); the pipeline thread (sync, preprocessing into one of
-/// three encoder slots); the inference thread (the encoder only); the delivery thread (regressor,
-/// result, callback, sinks). While the encoder runs set t, set t+1 is preprocessed and set t-1
-/// delivered, so neither a slow callback nor a sink holds up inference. stop() is two-phase: the
-/// source stops and the queues close, the threads are joined; only then is anything freed.
+/// @brief Threads: the source's own (capture); the pipeline thread (sync, preprocessing into one of two
+/// encoder slots); the inference thread (encoder, regressor, delivery), which runs set t while the
+/// pipeline thread preprocesses set t+1. stop() is two-phase: the source stops and the queues close,
+/// the threads are joined; only then is anything freed.
 class LiveTracker {
  public:
   LiveTracker(std::unique_ptr<FrameSource> source, const std::filesystem::path& model,
@@ -129,7 +130,8 @@ class LiveTracker {
   LiveTracker(const LiveTracker&) = delete;
   LiveTracker& operator=(const LiveTracker&) = delete;
 
-  /// Called with every result on the delivery thread; set before start().
+  /// Called with every result on the inference thread; set before start(). Keep it short: the next
+  /// encoder run waits for it (from Python, `on_result` takes results on a thread of its own).
   void on_result(std::function<void(const LiveResult&)> callback);
   /// Adds a sink (kept alive by the tracker); before start().
   void add_sink(std::shared_ptr<ResultSink> sink);

@@ -23,7 +23,7 @@ EncoderOptions with_slots(EncoderOptions options, int slots) {
   return options;
 }
 
-/// The pipeline thread's way out when the slots are closed (stop(), or inference or delivery failed).
+/// The pipeline thread's way out when the slots are closed (stop(), or inference failed).
 struct StopStaging {};
 
 /// Frames the synchronizer is holding, per role, in push order, with their sync ids.
@@ -79,14 +79,13 @@ struct LiveTracker::Impl {
   Synchronizer sync;
   std::array<Held, 3> held;
   BoundedQueue<FrameRef> capture;
-  // Three stages over three encoder slots: the pipeline thread preprocesses set t+1 into one slot
-  // while the inference thread runs the encoder on set t in another and the delivery thread turns set
-  // t-1's outputs into a result in the third; the inference thread does nothing but run the encoder.
-  // Slot numbers go round these three queues.
-  static constexpr int kSlots = 3;
+  // Two stages over two encoder slots: the pipeline thread preprocesses set t+1 into one slot while
+  // the inference thread runs the encoder on set t in the other and delivers its result. Slot numbers
+  // go round these two queues. (A third stage, delivery on a thread of its own, measured slower on
+  // two cores: docs/performance.md.)
+  static constexpr int kSlots = 2;
   BoundedQueue<int> free_slots;
-  BoundedQueue<int> ready_slots;    // preprocessed, for the encoder
-  BoundedQueue<int> encoded_slots;  // encoded, for delivery
+  BoundedQueue<int> ready_slots;  // preprocessed, for the encoder
   struct Staged {  // what the earlier stages know of a set, for its result
     Timestamp timestamp = 0, host_capture_ns = 0, sync_ns = 0, preprocess_ns = 0, encode_ns = 0;
     std::array<Timestamp, 3> frame_timestamps{};
@@ -108,9 +107,9 @@ struct LiveTracker::Impl {
   std::vector<std::shared_ptr<ResultSink>> sinks;
   std::thread pipeline;
   std::thread inference;
-  std::thread delivery;
   std::atomic<bool> finished{false};
   std::atomic<std::uint64_t> frames_in{0};
+  std::atomic<std::uint64_t> encoder_runs{0}, encode_ns_total{0};
   mutable std::mutex failure_mutex;
   std::exception_ptr failure;  // the pipeline's error, for the caller's thread (guarded by failure_mutex)
 
@@ -130,7 +129,7 @@ struct LiveTracker::Impl {
   mutable std::mutex latest_mutex;
   LiveResult latest;
   bool has_latest = false;
-  LiveResult work;  // the result being built (delivery thread only)
+  LiveResult work;  // the result being built (inference thread only)
   mutable std::mutex stats_mutex;
   SyncStats sync_stats;
   std::uint64_t results_count = 0;
@@ -147,7 +146,6 @@ struct LiveTracker::Impl {
         capture(opts.capture_queue, opts.capture_policy),
         free_slots(kSlots, DropPolicy::block),
         ready_slots(kSlots, DropPolicy::block),
-        encoded_slots(kSlots, DropPolicy::block),
         spin_ns(spins(opts.encoder) ? std::chrono::microseconds(500) : std::chrono::microseconds(0)),
         results(opts.result_queue, DropPolicy::drop_oldest) {
     const ModelManifest& m = package.manifest();
@@ -196,7 +194,7 @@ struct LiveTracker::Impl {
     ready_slots.close();  // the inference thread finishes what is staged, then ends the results
   }
 
-  /// The inference thread: the encoder on each staged set, in order, and nothing else.
+  /// The inference thread: the encoder, regressor and delivery for each staged set, in order.
   void infer() {
     try {
       while (true) {
@@ -207,30 +205,15 @@ struct LiveTracker::Impl {
         }
         const Timestamp t0 = monotonic_now();
         encoder.run(*slot);
-        staged[static_cast<std::size_t>(*slot)].encode_ns = monotonic_now() - t0;
-        encoded_slots.push(*slot);
-      }
-    } catch (...) {
-      fail(std::current_exception());
-      free_slots.close();  // the pipeline thread must not wait for a slot that will not come back
-    }
-    encoded_slots.close();  // the delivery thread delivers what is encoded, then ends the results
-  }
-
-  /// The delivery thread: regressor, result, callback and sinks for each encoded set, in order.
-  void deliver_all() {
-    try {
-      while (true) {
-        auto slot = encoded_slots.pop(std::chrono::milliseconds(50), spin_ns);
-        if (!slot) {
-          if (encoded_slots.closed()) break;
-          continue;
-        }
+        const Timestamp took = monotonic_now() - t0;
+        staged[static_cast<std::size_t>(*slot)].encode_ns = took;
+        encode_ns_total.fetch_add(static_cast<std::uint64_t>(took), std::memory_order_relaxed);
+        encoder_runs.fetch_add(1, std::memory_order_relaxed);
         deliver(*slot);
       }
     } catch (...) {
       fail(std::current_exception());
-      free_slots.close();  // the pipeline thread stops staging; the inference thread then runs dry
+      free_slots.close();  // the pipeline thread must not wait for a slot that will not come back
     }
     finished.store(true);
     results.close();
@@ -280,7 +263,7 @@ struct LiveTracker::Impl {
     ready_slots.push(*slot);
   }
 
-  /// Delivery thread: the regressor on an encoded slot, the result to everyone.
+  /// Inference thread: the regressor on an encoded slot, the result to everyone.
   void deliver(int slot) {
     LiveResult& out = work;
     const Staged& st = staged[static_cast<std::size_t>(slot)];
@@ -365,10 +348,6 @@ void LiveTracker::start() {
     d.inference.join();
     throw;
   }
-  d.delivery = std::thread([&d] {
-    detail::name_this_thread("hmdtrack-deliver");
-    d.deliver_all();
-  });
   for (int slot = 0; slot < Impl::kSlots; ++slot) d.free_slots.push(slot);
   d.pipeline = std::thread([&d] {
     detail::name_this_thread("hmdtrack-sync");
@@ -386,8 +365,6 @@ void LiveTracker::stop() {
   if (d.pipeline.joinable()) d.pipeline.join();
   d.ready_slots.close();  // (the pipeline thread closes it when it ends; here also when it never ran)
   if (d.inference.joinable()) d.inference.join();  // after the sets already staged
-  d.encoded_slots.close();  // (likewise the inference thread's)
-  if (d.delivery.joinable()) d.delivery.join();  // after the sets already encoded
   d.results.close();
   // Every frame goes back to its source now (a pool, the driver, a lender), not when the tracker dies.
   for (auto& h : d.held) h.release_before(std::nullopt);
@@ -428,6 +405,8 @@ LiveStats LiveTracker::stats() const {
     s.sync = d.sync_stats;
   }
   s.capture_dropped = d.capture.dropped();
+  s.encoder_runs = d.encoder_runs.load();
+  s.encode_ns = d.encode_ns_total.load();
   s.results_dropped = d.results.dropped();
   s.source = d.source->stats();
   return s;
