@@ -34,10 +34,10 @@ SYN=$(for k in $(seq 10 49); do printf '%s ' "$OUT/data/syn$k"; done)
 REAL=$(for k in $(seq 10 49); do printf '%s ' "$OUT/data/real$k"; done)
 # shellcheck disable=SC2086
 $HM train --real $REAL --synthetic $SYN --out "$OUT/vae" --steps "$STEPS" --batch 32 --lr 3e-4 --seed 0 \
-  --base-width "$WIDTH" --decoder-width 64 --lambda-a 5 --checkpoint-every 500 --resume --quiet
+  --base-width "$WIDTH" --decoder-width 64 --lambda-a 5 --highpass-sigma 4 --checkpoint-every 500 --resume --quiet
 # shellcheck disable=SC2086
 $HM train --baseline --synthetic $SYN --out "$OUT/baseline" --steps "$BASELINE_STEPS" --batch 32 --lr 1e-3 \
-  --seed 0 --base-width "$WIDTH" --checkpoint-every 500 --resume --quiet
+  --seed 0 --base-width "$WIDTH" --highpass-sigma 4 --checkpoint-every 500 --resume --quiet
 echo "training: $(( $(date +%s) - start )) s" >&2
 rm -rf "$OUT/default" "$OUT/baseline-synthetic-only"
 $HM export "$OUT/vae/checkpoint.pt" --out "$OUT/default" --name default --int8 \

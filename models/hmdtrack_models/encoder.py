@@ -11,8 +11,11 @@ layers.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
+import torch.nn.functional as F
 from hmdtrack import ROLES
 from torch import nn
 
@@ -20,6 +23,7 @@ CONV_LAYERS = 8
 LEAKINESS = 0.2
 MODALITIES = ("synthetic", "real")  # the conditioning variable R of §5.1: 0 synthetic, 1 real
 PIXEL_STD_FLOOR = 0.1  # in normalized input units (≈ 13 DN of 255): a pixel that hardly varies is not amplified
+LOG_FLOOR = 0.02  # added to intensities in [0, 1] before the logarithm: dark pixels' noise is not amplified
 
 
 def conv_output_side(side: int, kernel_size: int, layers: int = CONV_LAYERS) -> int:
@@ -61,6 +65,14 @@ class Branch(nn.Module):
         return torch.flatten(self.layers(x), 1)
 
 
+def gaussian_taps(sigma: float) -> np.ndarray:
+    """A normalized 1-D Gaussian of standard deviation `sigma` pixels, radius ceil(3 sigma)."""
+    radius = max(1, math.ceil(3.0 * sigma))
+    t = np.arange(-radius, radius + 1, dtype=np.float64)
+    w = np.exp(-0.5 * (t / sigma) ** 2)
+    return (w / w.sum()).astype(np.float32)
+
+
 def pixel_statistics(x: np.ndarray, floor: float = PIXEL_STD_FLOOR) -> tuple[np.ndarray, np.ndarray]:
     """Per-pixel mean and spread of images x [N, 1, H, W]: (mean [1, H, W], sqrt(var + floor²) [1, H, W])."""
     x = np.asarray(x, dtype=np.float64)
@@ -82,10 +94,18 @@ class HeadsetEncoder(nn.Module):
     §5.1's alignment rests on ("weight sharing across similar modalities tends to preserve
     semantics"). It is a fixed input affine, not a normalization layer: nothing is learned or batched.
     `forward` without R standardizes as real frames: the deployed encoder runs on the headset's.
+
+    With ``highpass_sigma`` > 0 each image first goes to the log of its intensity minus that log
+    blurred by a Gaussian of ``highpass_sigma`` pixels (`log_highpass`): intensity is reflectance
+    times illumination, and the two modalities' illuminations differ smoothly — the LEDs' near-field
+    falloff, vignetting and exposure in the headset, the rig's distant lights — so the log turns them
+    into smooth additive terms, which the high-pass takes out, leaving the edges the face's geometry
+    makes (lids, iris, pupil, lips, teeth) in both. Fixed, like the standardization that follows it.
     """
 
     def __init__(self, input_sizes: dict[str, tuple[int, int]] | None = None, base_width: int = 64,
-                 latent_dim: int = 256, kernel_size: int = 4):
+                 latent_dim: int = 256, kernel_size: int = 4, highpass_sigma: float = 0.0,
+                 input_normalization: tuple[float, float] = (0.5, 0.5)):
         super().__init__()
         input_sizes = input_sizes or {role: (256, 256) for role in ROLES}
         if set(input_sizes) != set(ROLES):
@@ -94,6 +114,16 @@ class HeadsetEncoder(nn.Module):
         self.base_width = base_width
         self.kernel_size = kernel_size
         self.latent_dim = latent_dim
+        self.highpass_sigma = float(highpass_sigma)
+        self.input_normalization = (float(input_normalization[0]), float(input_normalization[1]))
+        if self.highpass_sigma > 0:
+            taps = torch.from_numpy(gaussian_taps(self.highpass_sigma))
+            smallest = min(min(s) for s in self.input_sizes.values())
+            if len(taps) // 2 >= smallest:
+                raise ValueError(f"highpass_sigma {highpass_sigma} px: the blur's radius {len(taps) // 2} is not "
+                                 f"smaller than the {smallest}-pixel input")
+            self.register_buffer("highpass_taps", taps)
+            self.highpass_radius = len(taps) // 2
         self.branches = nn.ModuleDict(
             {role: Branch(*self.input_sizes[role], base_width, kernel_size) for role in ROLES}
         )
@@ -121,8 +151,23 @@ class HeadsetEncoder(nn.Module):
             getattr(self, f"pixel_mean_{role}")[k].copy_(torch.as_tensor(mean))
             getattr(self, f"pixel_spread_{role}")[k].copy_(torch.as_tensor(spread))
 
+    def log_highpass(self, x: torch.Tensor) -> torch.Tensor:
+        """log(I + 0.02) minus its Gaussian blur (reflected at the borders), I the intensity in [0, 1]
+        the normalized input x stands for; x itself when highpass_sigma is 0."""
+        if self.highpass_sigma <= 0:
+            return x
+        mean, std = self.input_normalization
+        L = torch.log(torch.clamp(x * std + mean, min=0.0) + LOG_FLOOR)
+        k = self.highpass_taps
+        r = self.highpass_radius
+        blurred = F.conv2d(F.pad(L, (r, r, 0, 0), mode="reflect"), k.view(1, 1, 1, -1))
+        blurred = F.conv2d(F.pad(blurred, (0, 0, r, r), mode="reflect"), k.view(1, 1, -1, 1))
+        return L - blurred
+
     def standardize(self, role: str, x: torch.Tensor, R: torch.Tensor | None = None) -> torch.Tensor:
-        """x' = (x − mean_R) / spread_R per pixel; R [N] (0 synthetic, 1 real), None: all real."""
+        """x' = (h(x) − mean_R) / spread_R per pixel, h the log high-pass (or nothing); R [N] (0 synthetic,
+        1 real), None: all real."""
+        x = self.log_highpass(x)
         mean, spread = getattr(self, f"pixel_mean_{role}"), getattr(self, f"pixel_spread_{role}")
         if R is None:
             return (x - mean[1:2]) / spread[1:2]
@@ -141,4 +186,5 @@ class HeadsetEncoder(nn.Module):
 
     def config(self) -> dict:
         return {"input_sizes": {r: list(s) for r, s in self.input_sizes.items()}, "base_width": self.base_width,
-                "latent_dim": self.latent_dim, "kernel_size": self.kernel_size}
+                "latent_dim": self.latent_dim, "kernel_size": self.kernel_size, "highpass_sigma": self.highpass_sigma,
+                "input_normalization": list(self.input_normalization)}

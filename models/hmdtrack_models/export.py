@@ -37,6 +37,7 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
     int8 weights per output channel, uint8 activations whose ranges are measured on real headset
     frames of `calibration_recording`, preprocessed exactly as at run time. Returns what was done."""
     import hmdtrack
+    import onnx
     from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
@@ -64,12 +65,33 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
     pre = out.with_suffix(".pre.onnx")
     try:
         quant_pre_process(str(float_model), str(pre), skip_symbolic_shape=True)
+        fixed = input_transform_nodes(onnx.load(str(pre)))
         quantize_static(str(pre), str(out), Frames(), quant_format=QuantFormat.QDQ, per_channel=True,
-                        weight_type=QuantType.QInt8, activation_type=QuantType.QUInt8)
+                        weight_type=QuantType.QInt8, activation_type=QuantType.QUInt8, nodes_to_exclude=fixed)
     finally:
         pre.unlink(missing_ok=True)
     return {"format": "QDQ", "weights": "int8, per channel", "activations": "uint8, per tensor, min-max",
+            "float": "the fixed input transform (log high-pass, per-pixel standardization)",
             "calibration_recording": str(calibration_recording), "calibration_frames": len(pick)}
+
+
+def input_transform_nodes(model) -> list[str]:
+    """Names of the nodes of the encoder's fixed input transform: every node that depends only on the
+    graph's inputs and constants up to each branch's first learned convolution (one with more than one
+    output channel; the log high-pass's Gaussian has one). They stay float in the int8 encoder: the
+    high-pass leaves differences of a few hundredths of log intensity, which one 8-bit step of the log
+    image's range (about 0.015) would blur."""
+    initializers = {t.name: t for t in model.graph.initializer}
+    fixed_values = {i.name for i in model.graph.input} | set(initializers)
+    names = []
+    for node in model.graph.node:  # topologically sorted (ONNX requires it)
+        if not all(i in fixed_values for i in node.input if i):
+            continue
+        if node.op_type == "Conv" and node.input[1] in initializers and initializers[node.input[1]].dims[0] > 1:
+            continue  # a learned layer: from here on the network is quantized
+        names.append(node.name)
+        fixed_values.update(node.output)
+    return names
 
 
 def write_package(out: Path, encoder: HeadsetEncoder, A: np.ndarray, b: np.ndarray, *, name: str,

@@ -49,6 +49,7 @@ class TrainConfig:
     augment: bool = True
     threads: int = 0
     lambda_a: float = LAMBDA_A  # eq. 9's λ_A (λ_H = 1 and λ_Y = 0.1 as the paper's)
+    highpass_sigma: float = 0.0  # HeadsetEncoder.log_highpass's blur in input pixels (0: none)
 
     def inputs(self) -> list[dict]:
         return [{"role": r, "name": r, "width": self.input_size, "height": self.input_size, **NORMALIZATION}
@@ -57,7 +58,9 @@ class TrainConfig:
 
 def build_model(config: TrainConfig) -> TrackingVAE:
     sizes = {r: (config.input_size, config.input_size) for r in ROLES}
-    encoder = HeadsetEncoder(sizes, base_width=config.base_width, kernel_size=config.kernel_size)
+    encoder = HeadsetEncoder(sizes, base_width=config.base_width, kernel_size=config.kernel_size,
+                             highpass_sigma=config.highpass_sigma,
+                             input_normalization=(NORMALIZATION["mean"], NORMALIZATION["std"]))
     decoder = HeadsetDecoder(sizes, base_width=config.decoder_width, kernel_size=4)
     return TrackingVAE(encoder, decoder, config.z_dim)
 
@@ -179,10 +182,13 @@ def _measure_statistics(model: TrackingVAE, data: FrameSet, syn_idx, real_idx, c
     g_stats = torch.Generator().manual_seed(config.seed)
 
     def statistics(x):
-        if config.augment:
-            x = np.concatenate([augment(torch.from_numpy(x[i:i + 1024]), g_stats).numpy()
-                                for i in range(0, len(x), 1024)])
-        return pixel_statistics(x)
+        def seen(chunk):  # as the encoder's standardization gets it: augmented, log high-passed
+            chunk = torch.from_numpy(chunk)
+            if config.augment:
+                chunk = augment(chunk, g_stats)
+            return model.encoder.log_highpass(chunk).numpy()
+        with torch.no_grad():
+            return pixel_statistics(np.concatenate([seen(x[i:i + 1024]) for i in range(0, len(x), 1024)]))
 
     for role in ROLES:
         synthetic = statistics(data.inputs[role][syn_idx])

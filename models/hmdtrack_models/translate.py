@@ -18,14 +18,16 @@ from .train import load_checkpoint
 TILE = 96  # pixels per image in the grid
 
 
-def _tile(x: np.ndarray, mean: float, std: float) -> np.ndarray:
-    p = np.clip((x * std + mean) * 255.0, 0, 255).astype(np.uint8)
+def _tile(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """x mapped from [lo, hi] to 0-255, resized to the grid's tile."""
+    p = np.clip((x - lo) / (hi - lo) * 255.0, 0, 255).astype(np.uint8)
     return cv2.resize(p, (TILE, TILE), interpolation=cv2.INTER_NEAREST if p.shape[0] < TILE else cv2.INTER_AREA)
 
 
 def translate(checkpoint: str | Path, recording: str | Path, out: str | Path, frames: int = 6) -> Path:
     """Writes a grid: per frame, a row of the three inputs, then their reconstruction in their own
-    modality, then their translation into the other modality."""
+    modality, then their translation into the other modality. With the encoder's log high-pass the
+    rows show images as the encoder sees them (log high-passed), the input row's too."""
     model, config, _ = load_checkpoint(checkpoint)
     if config.baseline:
         raise hmdtrack.Error(f"{checkpoint}: the synthetic-only baseline has no decoder to translate with")
@@ -46,12 +48,16 @@ def translate(checkpoint: str | Path, recording: str | Path, out: str | Path, fr
                                   + getattr(enc, f"pixel_mean_{r}")[k] for r in ROLES}
         own = undo(model.decoder(mu, R_own), k_own)
         other = undo(model.decoder(mu, 1 - R_own), k_other)
-    norm = config.inputs()[0]
-    mean, std = norm["mean"], norm["std"]
+        shown = {r: enc.log_highpass(H[r]) for r in ROLES}
+    if enc.highpass_sigma > 0:  # no fixed range: each camera's from its inputs
+        ranges = {r: tuple(np.percentile(shown[r].numpy(), (1, 99))) for r in ROLES}
+    else:  # the normalized inputs' range, intensities 0-1
+        norm = config.inputs()[0]
+        ranges = {r: (-norm["mean"] / norm["std"], (1 - norm["mean"]) / norm["std"]) for r in ROLES}
     rows = []
     for i in range(len(pick)):
-        for images in (H, own, other):
-            rows.append(np.hstack([_tile(images[r][i, 0].numpy(), mean, std) for r in ROLES]))
+        for images in (shown, own, other):
+            rows.append(np.hstack([_tile(images[r][i, 0].numpy(), *ranges[r]) for r in ROLES]))
         rows.append(np.full((4, TILE * len(ROLES)), 255, np.uint8))
     grid = np.vstack(rows[:-1])
     labels = ["input (" + ("real" if real else "synthetic") + ")", "decoded as " + ("real" if real else "synthetic"),

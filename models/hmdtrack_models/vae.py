@@ -164,7 +164,10 @@ def augment(x: torch.Tensor, generator: torch.Generator, *, mean: float = 0.5, s
             max_gain: float = 0.15) -> torch.Tensor:
     """The paper's augmentation: "a random translation, scaling, and rotation crop on the images" and a
     random scaling of "the intensity values". x: [N, 1, H, W] normalized as x = (p − mean) / std; each
-    image gets its own affine map (shift as a fraction of the side) and gain on p."""
+    image gets its own affine map (shift as a fraction of the side) and gain on p. Where the map looks
+    outside the image it takes the nearest edge pixel: a slipped camera sees more face, not black, and
+    black borders would be edges no frame at run time has (the log high-pass makes them the strongest
+    edges of the image)."""
     n = x.shape[0]
     u = lambda: 2 * torch.rand(n, generator=generator) - 1  # noqa: E731  uniform in [-1, 1]
     angle = torch.deg2rad(max_rotation_deg * u())
@@ -173,8 +176,6 @@ def augment(x: torch.Tensor, generator: torch.Generator, *, mean: float = 0.5, s
     cos, sin = torch.cos(angle) / scale, torch.sin(angle) / scale
     theta = torch.stack([torch.stack([cos, -sin, tx], 1), torch.stack([sin, cos, ty], 1)], 1).to(x.dtype)
     grid = F.affine_grid(theta, list(x.shape), align_corners=False)
-    background = -mean / std  # p = 0 outside the image
-    warped = F.grid_sample(x - background, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
-    warped = warped + background
+    warped = F.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=False)
     gain = (1 + max_gain * u()).to(x.dtype).view(-1, 1, 1, 1)
     return (gain * (warped * std + mean) - mean) / std

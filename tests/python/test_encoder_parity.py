@@ -101,3 +101,18 @@ def test_time_runs_times_runs_on_the_bound_inputs(small_package):
     assert ms.shape == (4,) and (ms > 0).all()
     with pytest.raises(hmdtrack.Error, match="runs must be at least 1"):
         cpp.time_runs(0)
+
+
+def test_the_fixed_input_transform_is_found_for_the_int8_encoder_to_keep_float(tmp_path):
+    onnx = pytest.importorskip("onnx")
+    sizes = {r: (32, 32) for r in ROLES}
+    encoder = HeadsetEncoder(sizes, base_width=4, kernel_size=3, highpass_sigma=2.0).eval()
+    export.export_onnx(encoder, tmp_path / "e.onnx")
+    model = onnx.load(str(tmp_path / "e.onnx"))
+    fixed = set(export.input_transform_nodes(model))
+    by_name = {n.name: n for n in model.graph.node}
+    ops = [by_name[n].op_type for n in fixed]
+    # Per branch: the log, two Gaussian convolutions (one output channel each), the standardization.
+    assert ops.count("Log") == 3 and ops.count("Conv") == 6 and ops.count("Div") >= 3
+    learned = [n for n in model.graph.node if n.op_type == "Conv" and n.name not in fixed]
+    assert len(learned) == 3 * 8  # eight convolutions per branch, all of them quantized

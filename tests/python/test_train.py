@@ -123,6 +123,31 @@ def test_training_measures_each_modalitys_pixel_statistics(tmp_path, real_record
     assert np.abs(model.encoder.pixel_mean_mouth[1] - model.encoder.pixel_mean_mouth[0]).mean() > 0.1
 
 
+def test_highpass_model_exports_and_measures_statistics_of_what_it_sees(tmp_path, real_recording,
+                                                                       synthetic_recording):
+    cfg = config(tmp_path, real_recording, synthetic_recording, steps=1, lr=1e-12, augment=False,
+                 highpass_sigma=2.0)
+    ckpt = train(cfg, progress=False)
+    model, loaded, _ = load_checkpoint(ckpt)
+    assert loaded.highpass_sigma == 2.0 and model.encoder.highpass_sigma == 2.0
+    frames = list(hmdtrack.HeadsetFrames(str(real_recording), cfg.inputs()))
+    x = torch.from_numpy(np.stack([f["inputs"]["mouth"] for f in frames])[:, None])
+    with torch.no_grad():
+        seen = model.encoder.log_highpass(x).numpy()
+    np.testing.assert_allclose(model.encoder.pixel_mean_mouth[1].numpy(), seen.mean(axis=0), atol=1e-5)
+    # The package's encoder does the log high-pass itself: ONNX Runtime through the C++ core matches.
+    p = hmdtrack.ModelPackage.load(str(export_checkpoint(ckpt, tmp_path / "pkg", "test")))
+    encoder = hmdtrack.Encoder(p, intra_op_threads=1)
+    worst = 0.0
+    for frame in frames[:8]:
+        i = frame["inputs"]
+        mu, _ = encoder.run(i["mouth"], i["eye_left"], i["eye_right"])
+        with torch.no_grad():
+            t_mu, _ = model.encoder(*(torch.from_numpy(i[r])[None, None] for r in hmdtrack.ROLES))
+        worst = max(worst, float(np.abs(mu - t_mu.numpy()[0]).max()))
+    assert worst <= 1e-4
+
+
 def test_baseline_trains_without_real_frames(tmp_path, real_recording, synthetic_recording):
     cfg = config(tmp_path, real_recording, synthetic_recording, real=[], baseline=True, steps=2)
     model, _, _ = load_checkpoint(train(cfg, progress=False))

@@ -119,6 +119,9 @@ def test_augmentation():
     ratio = p / (0.2 * 0.5 + 0.5)
     assert torch.allclose(ratio, ratio[:, :, :1, :1].expand_as(ratio), atol=1e-5)
     assert float((ratio - 1).abs().max()) <= 0.15 + 1e-6
+    # Moved, an image takes its edge pixels where it looks outside itself: a flat one stays flat.
+    flat_moved = augment(flat, torch.Generator().manual_seed(3), max_shift=0.3, max_rotation_deg=30, max_gain=0)
+    torch.testing.assert_close(flat_moved, flat, atol=1e-5, rtol=0)
 
 
 def test_pixel_standardization_per_modality():
@@ -143,3 +146,34 @@ def test_pixel_standardization_per_modality():
     mu_r, _ = enc(*(H[r] for r in ROLES), R=torch.ones(3))
     mu_s, _ = enc(*(H[r] for r in ROLES), R=torch.zeros(3))
     assert torch.allclose(mu_real, mu_r) and not torch.allclose(mu_real, mu_s)
+
+
+def test_log_highpass_against_opencv_and_what_it_takes_out():
+    import cv2
+
+    enc = HeadsetEncoder({r: (32, 32) for r in ROLES}, base_width=4, kernel_size=3, highpass_sigma=2.5)
+    rng = np.random.default_rng(5)
+    yy, xx = np.mgrid[0:32, 0:32] / 31.0
+    reflectance = np.where((xx > 0.3) & (xx < 0.7) & (yy > 0.4), 0.2, 0.8) + 0.05 * rng.random((32, 32))
+    x = (reflectance - 0.5) / 0.5  # normalized as the package says: mean 0.5, std 0.5
+    with torch.no_grad():
+        got = enc.log_highpass(torch.from_numpy(x.astype(np.float32))[None, None])[0, 0].numpy()
+    # OpenCV: the same Gaussian (radius ceil(3 sigma)), mirrored at the border without repeating it.
+    L = np.log(reflectance + 0.02)
+    want = L - cv2.GaussianBlur(L, (2 * 8 + 1, 2 * 8 + 1), 2.5, borderType=cv2.BORDER_REFLECT_101)
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    # A smooth illumination (a hot spot falling off to a fifth, and half the exposure) changes the
+    # image by far more than it changes what the encoder sees.
+    light = 0.5 * (0.2 + 0.8 * np.exp(-((xx - 0.5) ** 2 + (yy - 0.3) ** 2) / 0.3))
+    lit = (reflectance * light - 0.5) / 0.5
+    with torch.no_grad():
+        got_lit = enc.log_highpass(torch.from_numpy(lit.astype(np.float32))[None, None])[0, 0].numpy()
+    raw_change = np.linalg.norm(lit - x) / np.linalg.norm(x)  # 1.6
+    seen_change = np.linalg.norm(got_lit - got) / np.linalg.norm(got)  # 0.22
+    assert seen_change < raw_change / 5
+    # Off, it is the identity; a blur wider than the input is refused.
+    plain = HeadsetEncoder({r: (32, 32) for r in ROLES}, base_width=4, kernel_size=3)
+    t = torch.from_numpy(x.astype(np.float32))[None, None]
+    assert torch.equal(plain.log_highpass(t), t)
+    with pytest.raises(ValueError, match="not smaller than the 32-pixel input"):
+        HeadsetEncoder({r: (32, 32) for r in ROLES}, base_width=4, kernel_size=3, highpass_sigma=11)

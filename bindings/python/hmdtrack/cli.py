@@ -142,7 +142,7 @@ def _train(args: argparse.Namespace) -> int:
         steps=args.steps, batch=args.batch, lr=args.lr, seed=args.seed, input_size=args.input_size,
         base_width=args.base_width, kernel_size=args.kernel_size, decoder_width=args.decoder_width,
         device=args.device, checkpoint_every=args.checkpoint_every, baseline=args.baseline, threads=args.threads,
-        lambda_a=args.lambda_a)
+        lambda_a=args.lambda_a, highpass_sigma=args.highpass_sigma)
     try:
         path = training.train(config, resume=args.resume, progress=not args.quiet)
     except ValueError as e:
@@ -303,6 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--checkpoint-every", type=int, default=200)
     tr.add_argument("--lambda-a", type=float, default=0.1,
                     help="weight of eq. 9's A term (the paper's 0.1; models/README.md: why the default uses more)")
+    tr.add_argument("--highpass-sigma", type=float, default=0.0,
+                    help="encoder inputs as log intensity minus its Gaussian blur of this many pixels (0: off; "
+                         "models/README.md)")
     tr.add_argument("--baseline", action="store_true", help="synthetic frames only, no decoder: z from A mu_y")
     tr.add_argument("--resume", action="store_true", help="continue from --out/checkpoint.pt")
     tr.add_argument("--threads", type=int, default=0, help="torch threads (0: the CPUs, shared among ranks)")
