@@ -4,8 +4,10 @@
 
 Deterministic replay: CPU time per headset frame of each of the tracker's threads (hmdtrack-replay,
 -sync, -infer, from /proc/self/task/*/stat) over a window. Real-time replay (--realtime): per second,
-the frames dropped and delivered late, and the slowest results' stage timings.
-Usage: .venv/bin/python scripts/tracker_threads.py [--realtime] [--threads 1] [--seconds 4]"""
+the frames dropped and delivered late, and the slowest results' stage timings. --pin: deterministic
+windows alternately free and with hmdtrack-infer pinned alone on CPU 0 (every other thread on CPU 1),
+each with the pipeline's time per frame against its own encoder runs (the same-window overhead).
+Usage: .venv/bin/python scripts/tracker_threads.py [--realtime | --pin] [--threads 1] [--seconds 4]"""
 
 import argparse
 import os
@@ -26,6 +28,30 @@ def thread_cpu_s() -> dict[str, float]:
     return out
 
 
+def pin_compare(args) -> None:
+    for _ in range(4):
+        for pin in (False, True):
+            live = hmdtrack.LiveTracker.replay(args.recording, args.model, loop=True, preload=True,
+                                               intra_op_threads=args.threads)
+            live.start()
+            for _ in range(10):
+                live.next(5.0)
+            if pin:
+                for tid in os.listdir("/proc/self/task"):
+                    with open(f"/proc/self/task/{tid}/comm") as f:
+                        os.sched_setaffinity(int(tid), {0} if f.read().strip() == "hmdtrack-infer" else {1})
+            time.sleep(0.2)
+            s0, t0 = live.stats, time.perf_counter()
+            time.sleep(args.seconds / 8)
+            s1, t1 = live.stats, time.perf_counter()
+            live.stop()
+            os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
+            frame = (t1 - t0) / (s1["results"] - s0["results"]) * 1e6
+            encode = (s1["encode_ns"] - s0["encode_ns"]) / (s1["encoder_runs"] - s0["encoder_runs"]) / 1e3
+            print(f"pinned {pin!s:5}  {frame:6.1f} us per frame, encoder {encode:6.1f} us, "
+                  f"same-window {frame / encode:.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--recording", default="tests/fixtures/sim-real")
@@ -33,7 +59,11 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="ONNX Runtime intra-op threads")
     ap.add_argument("--seconds", type=float, default=4.0)
     ap.add_argument("--realtime", action="store_true")
+    ap.add_argument("--pin", action="store_true")
     args = ap.parse_args()
+    if args.pin:
+        pin_compare(args)
+        return
     live = hmdtrack.LiveTracker.replay(args.recording, args.model, realtime=args.realtime, loop=True, preload=True,
                                        intra_op_threads=args.threads)
     if not args.realtime:

@@ -12,7 +12,7 @@
 set -eu
 OUT=${1:-build/default-model}
 HM=${HMDTRACK:-.venv/bin/hmdtrack}
-STEPS=${STEPS:-5000}
+STEPS=${STEPS:-8000}
 BASELINE_STEPS=${BASELINE_STEPS:-6000}
 WIDTH=${WIDTH:-16}
 JOBS=${JOBS:-$(nproc)}

@@ -15,7 +15,6 @@ import math
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from hmdtrack import ROLES
 from torch import nn
 
@@ -73,6 +72,21 @@ def gaussian_taps(sigma: float) -> np.ndarray:
     return (w / w.sum()).astype(np.float32)
 
 
+def blur_matrix(n: int, taps: np.ndarray) -> np.ndarray:
+    """The n×n matrix of a 1-D convolution with `taps` over n samples mirrored at both ends without
+    repeating the end sample (numpy's and OpenCV's "reflect 101"): blurred = M @ x."""
+    r = len(taps) // 2
+    if r >= n:
+        raise ValueError(f"a blur of radius {r} needs more than {n} samples")
+    M = np.zeros((n, n), np.float64)
+    for i in range(n):
+        for t, w in enumerate(taps):
+            j = i + t - r
+            j = -j if j < 0 else (2 * (n - 1) - j if j >= n else j)
+            M[i, j] += w
+    return M.astype(np.float32)
+
+
 def pixel_statistics(x: np.ndarray, floor: float = PIXEL_STD_FLOOR) -> tuple[np.ndarray, np.ndarray]:
     """Per-pixel mean and spread of images x [N, 1, H, W]: (mean [1, H, W], sqrt(var + floor²) [1, H, W])."""
     x = np.asarray(x, dtype=np.float64)
@@ -123,7 +137,14 @@ class HeadsetEncoder(nn.Module):
                 raise ValueError(f"highpass_sigma {highpass_sigma} px: the blur's radius {len(taps) // 2} is not "
                                  f"smaller than the {smallest}-pixel input")
             self.register_buffer("highpass_taps", taps)
-            self.highpass_radius = len(taps) // 2
+            # The blur as two matrix products (rows, then columns), the mirrored borders folded in:
+            # ONNX Runtime runs a 64×64 product in microseconds, where a one-channel convolution with
+            # padding ops took 0.3 ms of a 0.45 ms encoder run (measured). Derived, not saved.
+            for role, (h, w) in self.input_sizes.items():
+                self.register_buffer(f"blur_rows_{role}", torch.from_numpy(blur_matrix(h, taps.numpy())),
+                                     persistent=False)
+                self.register_buffer(f"blur_cols_{role}", torch.from_numpy(blur_matrix(w, taps.numpy()).T.copy()),
+                                     persistent=False)
         self.branches = nn.ModuleDict(
             {role: Branch(*self.input_sizes[role], base_width, kernel_size) for role in ROLES}
         )
@@ -151,23 +172,25 @@ class HeadsetEncoder(nn.Module):
             getattr(self, f"pixel_mean_{role}")[k].copy_(torch.as_tensor(mean))
             getattr(self, f"pixel_spread_{role}")[k].copy_(torch.as_tensor(spread))
 
-    def log_highpass(self, x: torch.Tensor) -> torch.Tensor:
+    def log_highpass(self, x: torch.Tensor, role: str | None = None) -> torch.Tensor:
         """log(I + 0.02) minus its Gaussian blur (reflected at the borders), I the intensity in [0, 1]
-        the normalized input x stands for; x itself when highpass_sigma is 0."""
+        the normalized input x [N, 1, H, W] stands for; x itself when highpass_sigma is 0. `role` picks
+        the blur matrices of that role's input size (any role, when all have x's size)."""
         if self.highpass_sigma <= 0:
             return x
+        if role is None:
+            role = next(r for r in ROLES if self.input_sizes[r] == tuple(x.shape[-2:]))
         mean, std = self.input_normalization
         L = torch.log(torch.clamp(x * std + mean, min=0.0) + LOG_FLOOR)
-        k = self.highpass_taps
-        r = self.highpass_radius
-        blurred = F.conv2d(F.pad(L, (r, r, 0, 0), mode="reflect"), k.view(1, 1, 1, -1))
-        blurred = F.conv2d(F.pad(blurred, (0, 0, r, r), mode="reflect"), k.view(1, 1, -1, 1))
+        blurred = getattr(self, f"blur_rows_{role}") @ L @ getattr(self, f"blur_cols_{role}")
         return L - blurred
 
-    def standardize(self, role: str, x: torch.Tensor, R: torch.Tensor | None = None) -> torch.Tensor:
-        """x' = (h(x) − mean_R) / spread_R per pixel, h the log high-pass (or nothing); R [N] (0 synthetic,
-        1 real), None: all real."""
-        x = self.log_highpass(x)
+    def standardize(self, role: str, x: torch.Tensor, R: torch.Tensor | None = None,
+                    highpassed: bool = False) -> torch.Tensor:
+        """x' = (h(x) − mean_R) / spread_R per pixel, h the log high-pass (or nothing; nothing either when
+        x is `highpassed` already, as training augments it); R [N] (0 synthetic, 1 real), None: all real."""
+        if not highpassed:
+            x = self.log_highpass(x, role)
         mean, spread = getattr(self, f"pixel_mean_{role}"), getattr(self, f"pixel_spread_{role}")
         if R is None:
             return (x - mean[1:2]) / spread[1:2]

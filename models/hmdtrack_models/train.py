@@ -130,18 +130,17 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
             g = torch.Generator().manual_seed(config.seed * 1_000_003 + step * world + rank)
             batch = _batch(data, syn_idx, real_idx, config, g)
             H = {r: torch.from_numpy(batch["inputs"][r]).to(device) for r in ROLES}
-            if config.augment:
-                H = {r: augment(x, g) for r, x in H.items()}
+            H = _seen(model.encoder, H, g, config.augment)
             z = torch.from_numpy(batch["z"]).to(device)
             R = torch.from_numpy(batch["real"].astype(np.float32)).to(device)
             optimizer.zero_grad()
             if config.baseline:
                 # Through the (DDP-wrapped) model, so that gradients are averaged across ranks too.
-                result = trained(H, R, sample=False, decode=False)
+                result = trained(H, R, sample=False, decode=False, highpassed=True)
                 loss = (((z - result["z_hat"]) / result["z_scale"]) ** 2).sum() / z.shape[0]
                 parts = {"H": torch.tensor(0.0), "A": loss.detach(), "KL": torch.tensor(0.0)}
             else:
-                result = trained(H, R, generator=g)
+                result = trained(H, R, generator=g, highpassed=True)
                 # D reconstructs the images as the encoder sees them: standardized per pixel.
                 loss, parts = loss_eq9(result["H"], result, z, synthetic=1 - R,
                                        lambdas=(LAMBDA_H, config.lambda_a, LAMBDA_Y))
@@ -181,20 +180,27 @@ def _measure_statistics(model: TrackingVAE, data: FrameSet, syn_idx, real_idx, c
     # every frame as seen). The baseline never sees a real frame: it standardizes real ones as synthetic.
     g_stats = torch.Generator().manual_seed(config.seed)
 
-    def statistics(x):
-        def seen(chunk):  # as the encoder's standardization gets it: augmented, log high-passed
-            chunk = torch.from_numpy(chunk)
-            if config.augment:
-                chunk = augment(chunk, g_stats)
-            return model.encoder.log_highpass(chunk).numpy()
+    def statistics(role, x):
         with torch.no_grad():
-            return pixel_statistics(np.concatenate([seen(x[i:i + 1024]) for i in range(0, len(x), 1024)]))
+            return pixel_statistics(np.concatenate([
+                _seen(model.encoder, {role: torch.from_numpy(x[i:i + 1024])}, g_stats, config.augment)[role].numpy()
+                for i in range(0, len(x), 1024)]))
 
     for role in ROLES:
-        synthetic = statistics(data.inputs[role][syn_idx])
+        synthetic = statistics(role, data.inputs[role][syn_idx])
         model.encoder.set_pixel_statistics(role, "synthetic", *synthetic)
         model.encoder.set_pixel_statistics(
-            role, "real", *(statistics(data.inputs[role][real_idx]) if len(real_idx) else synthetic))
+            role, "real", *(statistics(role, data.inputs[role][real_idx]) if len(real_idx) else synthetic))
+
+
+def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, augmented: bool) -> dict:
+    """Images as the encoder's standardization takes them in training: log high-passed (when the
+    encoder does that), then augmented — after the high-pass, so that the moved image's border is no
+    edge and the gain acts on the log-contrast, which a gain on the intensity would not change."""
+    H = {r: encoder.log_highpass(x, r) for r, x in H.items()}
+    if augmented:
+        H = {r: augment(x, g, highpassed=encoder.highpass_sigma > 0) for r, x in H.items()}
+    return H
 
 
 def _batch(data: FrameSet, syn_idx, real_idx, config: TrainConfig, g: torch.Generator) -> dict:

@@ -114,11 +114,11 @@ class TrackingVAE(nn.Module):
         return self.z_scale[:, None] * self.A.weight, self.z_mean + self.z_scale * self.A.bias
 
     def forward(self, H: dict[str, torch.Tensor], R: torch.Tensor, sample: bool = True,
-                generator: torch.Generator | None = None, decode: bool = True):
+                generator: torch.Generator | None = None, decode: bool = True, highpassed: bool = False):
         """`generator` draws the reparameterization noise (training passes its per-step generator, so a
         resumed run draws what the uninterrupted one would have); `decode=False` skips D (the
-        synthetic-only baseline has no decoder term)."""
-        H_std = {r: self.encoder.standardize(r, H[r], R) for r in ROLES}
+        synthetic-only baseline has no decoder term); `highpassed`: H is log high-passed already."""
+        H_std = {r: self.encoder.standardize(r, H[r], R, highpassed) for r in ROLES}
         mu, log_sigma = self.encoder.encode_standardized(H_std)
         if sample:  # reparameterization: y = mu + sigma * eps
             eps = torch.randn(mu.shape, generator=generator, dtype=mu.dtype).to(mu.device)
@@ -161,13 +161,13 @@ def loss_eq9(H: dict[str, torch.Tensor], out: dict, z: torch.Tensor, synthetic: 
 
 def augment(x: torch.Tensor, generator: torch.Generator, *, mean: float = 0.5, std: float = 0.5,
             max_shift: float = 0.05, max_scale: float = 0.1, max_rotation_deg: float = 10.0,
-            max_gain: float = 0.15) -> torch.Tensor:
+            max_gain: float = 0.15, highpassed: bool = False) -> torch.Tensor:
     """The paper's augmentation: "a random translation, scaling, and rotation crop on the images" and a
     random scaling of "the intensity values". x: [N, 1, H, W] normalized as x = (p − mean) / std; each
-    image gets its own affine map (shift as a fraction of the side) and gain on p. Where the map looks
-    outside the image it takes the nearest edge pixel: a slipped camera sees more face, not black, and
-    black borders would be edges no frame at run time has (the log high-pass makes them the strongest
-    edges of the image)."""
+    image gets its own affine map (shift as a fraction of the side) and gain on p; outside the image,
+    p = 0. `highpassed`: x is log high-passed (HeadsetEncoder.log_highpass), where a gain on p is
+    nothing (the high-pass takes it out): the gain scales x itself — the log-contrast, which differs
+    between the IR and the visible albedo — and outside the image x = 0, no edge."""
     n = x.shape[0]
     u = lambda: 2 * torch.rand(n, generator=generator) - 1  # noqa: E731  uniform in [-1, 1]
     angle = torch.deg2rad(max_rotation_deg * u())
@@ -176,6 +176,10 @@ def augment(x: torch.Tensor, generator: torch.Generator, *, mean: float = 0.5, s
     cos, sin = torch.cos(angle) / scale, torch.sin(angle) / scale
     theta = torch.stack([torch.stack([cos, -sin, tx], 1), torch.stack([sin, cos, ty], 1)], 1).to(x.dtype)
     grid = F.affine_grid(theta, list(x.shape), align_corners=False)
-    warped = F.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=False)
     gain = (1 + max_gain * u()).to(x.dtype).view(-1, 1, 1, 1)
+    if highpassed:
+        return gain * F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+    background = -mean / std  # p = 0 outside the image
+    warped = F.grid_sample(x - background, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+    warped = warped + background
     return (gain * (warped * std + mean) - mean) / std

@@ -23,7 +23,11 @@ def test_flop_count_of_the_default_encoder(default_model):
     ins = [1, *outs[:-1]]
     conv = sum(2 * o * s * s * i * 9 for o, s, i in zip(outs, sides, ins))
     heads = 2 * (2 * 384 * 256)
-    assert encoder_gflop(str(default_model / "encoder.onnx")) == pytest.approx((3 * conv + heads) / 1e9, rel=1e-9)
+    # The log high-pass, when the model has one: its blur is two 64×64 by 64×64 matrix products.
+    sigma = json.loads((default_model / "manifest.json").read_text())["producer"]["encoder"].get("highpass_sigma", 0)
+    blur = 2 * (2 * 64 * 64 * 64) if sigma > 0 else 0
+    assert encoder_gflop(str(default_model / "encoder.onnx")) == pytest.approx((3 * (conv + blur) + heads) / 1e9,
+                                                                               rel=1e-9)
 
 
 def test_bench_prints_one_json_object(real_recording, default_model):
@@ -34,6 +38,7 @@ def test_bench_prints_one_json_object(real_recording, default_model):
     report = json.loads(p.stdout)
     for key in ("fps_deterministic", "ort_only_ms_p50", "overhead_ratio", "realtime_rate_hz", "realtime_drops",
                 "latency_ms_p50", "latency_ms_p99", "python_peer_fps", "speedup_vs_python_peer", "gflop_per_frame",
-                "achieved_gflops"):
+                "achieved_gflops", "overhead_ratio_same_window", "pipeline_encode_ms_mean"):
         assert key in report, key
     assert report["fps_deterministic"] > 0 and report["latency_ms_p99"] >= report["latency_ms_p50"] > 0
+    assert report["pipeline_encode_ms_mean"] > 0 and len(report["overhead_ratio_rounds"]) == 8

@@ -112,7 +112,7 @@ def test_the_fixed_input_transform_is_found_for_the_int8_encoder_to_keep_float(t
     fixed = set(export.input_transform_nodes(model))
     by_name = {n.name: n for n in model.graph.node}
     ops = [by_name[n].op_type for n in fixed]
-    # Per branch: the log, two Gaussian convolutions (one output channel each), the standardization.
-    assert ops.count("Log") == 3 and ops.count("Conv") == 6 and ops.count("Div") >= 3
+    # Per branch: the log, the blur (two matrix products), the standardization.
+    assert ops.count("Log") == 3 and ops.count("MatMul") == 6 and ops.count("Div") >= 3 and "Conv" not in ops
     learned = [n for n in model.graph.node if n.op_type == "Conv" and n.name not in fixed]
     assert len(learned) == 3 * 8  # eight convolutions per branch, all of them quantized

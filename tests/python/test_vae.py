@@ -119,9 +119,13 @@ def test_augmentation():
     ratio = p / (0.2 * 0.5 + 0.5)
     assert torch.allclose(ratio, ratio[:, :, :1, :1].expand_as(ratio), atol=1e-5)
     assert float((ratio - 1).abs().max()) <= 0.15 + 1e-6
-    # Moved, an image takes its edge pixels where it looks outside itself: a flat one stays flat.
-    flat_moved = augment(flat, torch.Generator().manual_seed(3), max_shift=0.3, max_rotation_deg=30, max_gain=0)
-    torch.testing.assert_close(flat_moved, flat, atol=1e-5, rtol=0)
+    # Log high-passed images: the gain scales x itself, and outside the image x = 0 (no edge).
+    hp = torch.full((2, 1, 8, 8), 0.3)
+    scaled = augment(hp, torch.Generator().manual_seed(2), max_shift=0, max_scale=0, max_rotation_deg=0,
+                     highpassed=True)
+    torch.testing.assert_close(scaled / 0.3, ratio, atol=1e-5, rtol=0)  # the same draws: the same gains
+    shifted = augment(hp, torch.Generator().manual_seed(3), max_shift=0.3, max_gain=0, highpassed=True)
+    assert float(shifted.min()) >= 0 and float(shifted.min()) < 0.05  # zero where the map left the image
 
 
 def test_pixel_standardization_per_modality():

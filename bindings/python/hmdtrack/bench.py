@@ -41,9 +41,11 @@ def encoder_gflop(onnx_path: str) -> float:
             # w: [C_out, C_in/groups, kh, kw]; out: [N, C_out, H, W]
             flop += 2 * int(np.prod(out[1:])) * int(np.prod(w[1:]))
         elif node.op_type in ("Gemm", "MatMul"):
-            w = weights.get(node.input[1])
-            if w is not None:
-                flop += 2 * int(np.prod(w))
+            # [..., M, K] x [K, N]: K multiply-adds per output element
+            a_shape = weights.get(node.input[0]) or shapes.get(node.input[0])
+            out = shapes.get(node.output[0])
+            if a_shape is not None and out is not None:
+                flop += 2 * int(np.prod(out)) * int(a_shape[-1])
     return flop / 1e9
 
 
