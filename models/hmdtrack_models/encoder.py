@@ -179,7 +179,10 @@ class HeadsetEncoder(nn.Module):
         if self.highpass_sigma <= 0:
             return x
         if role is None:
-            role = next(r for r in ROLES if self.input_sizes[r] == tuple(x.shape[-2:]))
+            role = next((r for r in ROLES if self.input_sizes[r] == tuple(x.shape[-2:])), None)
+            if role is None:
+                raise ValueError(f"log_highpass: no input of size {tuple(x.shape[-2:])} (the roles' are "
+                                 f"{self.input_sizes})")
         mean, std = self.input_normalization
         L = torch.log(torch.clamp(x * std + mean, min=0.0) + LOG_FLOOR)
         blurred = getattr(self, f"blur_rows_{role}") @ L @ getattr(self, f"blur_cols_{role}")

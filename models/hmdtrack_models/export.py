@@ -76,19 +76,19 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
 
 
 def input_transform_nodes(model) -> list[str]:
-    """Names of the nodes of the encoder's fixed input transform: every node that depends only on the
-    graph's inputs and constants up to each branch's first learned convolution (one with more than one
-    output channel; the log high-pass's Gaussian has one). They stay float in the int8 encoder: the
-    high-pass leaves differences of a few hundredths of log intensity, which one 8-bit step of the log
-    image's range (about 0.015) would blur."""
+    """Names of the nodes of the encoder's fixed input transform (log high-pass, per-pixel
+    standardization): every node that depends only on the graph's inputs and constants, up to each
+    branch's first convolution, where the learned network begins. They stay float in the int8 encoder:
+    the high-pass leaves differences of a few hundredths of log intensity, which one 8-bit step of the
+    log image's range (about 0.015) would blur."""
     initializers = {t.name: t for t in model.graph.initializer}
     fixed_values = {i.name for i in model.graph.input} | set(initializers)
     names = []
     for node in model.graph.node:  # topologically sorted (ONNX requires it)
         if not all(i in fixed_values for i in node.input if i):
             continue
-        if node.op_type == "Conv" and node.input[1] in initializers and initializers[node.input[1]].dims[0] > 1:
-            continue  # a learned layer: from here on the network is quantized
+        if node.op_type == "Conv":
+            continue  # the first learned layer: from here on the network is quantized
         names.append(node.name)
         fixed_values.update(node.output)
     return names

@@ -63,10 +63,10 @@ struct ReplayOptions {
   /// Decode every frame once, up front, and deliver from memory: what is measured is then the
   /// pipeline, not PNG decoding (benchmarks).
   bool preload = false;
-  /// Frame buffers: enough for a full capture queue and a synchronizer holding its most of every
-  /// camera (LiveTracker's defaults hold at most 24 + 3 × 5; deterministic replay, 24 + 3 × 17). Real
-  /// time, a frame finding none free is lost, as a live camera's would be; deterministic, the source
-  /// waits for one.
+  /// Frame buffers. Real time: enough for a full capture queue and a synchronizer holding its most
+  /// of every camera (24 + 3 × 5 with LiveTracker's defaults); a frame finding none free is lost, as a
+  /// live camera's would be. Deterministic: the source waits for a free one (a synchronizer holds at
+  /// most 3 × 17 with the Python binding's deterministic queue, fewer than 64: buffers come back).
   std::size_t pool_buffers = 64;
 };
 
