@@ -215,6 +215,12 @@ def test_translate_writes_the_grid(tmp_path, real_recording, synthetic_recording
     grid = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
     # Three roles across; per frame three rows (input, as itself, as the other modality) and a gap.
     assert grid.shape[1] == 3 * TILE and grid.shape[0] == 54 + 3 * (3 * TILE) + 2 * 4
+    # With the log high-pass the rows show what the encoder sees, each camera over its inputs' range.
+    hp = train(config(tmp_path, real_recording, synthetic_recording, "hp", steps=2, highpass_sigma=2.0),
+               progress=False)
+    grid = cv2.imread(str(translate(hp, real_recording, tmp_path / "hp.png", frames=2)), cv2.IMREAD_GRAYSCALE)
+    inputs = grid[54:54 + TILE]
+    assert grid.shape == (54 + 2 * (3 * TILE) + 4, 3 * TILE) and inputs.min() < 30 and inputs.max() > 225
     baseline = train(config(tmp_path, real_recording, synthetic_recording, "b", real=[], baseline=True, steps=1),
                      progress=False)
     with pytest.raises(hmdtrack.Error, match="no decoder"):
