@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <future>
 #include <new>
 #include <stdexcept>
 #include <string>
@@ -367,6 +368,49 @@ TEST(LiveTracker, ACallbacksErrorEndsTheRunAndReachesTheCaller) {
   EXPECT_EQ(error, "the integrator's callback failed");
   live.stop();  // returns: the stages behind the failed one have run dry
   EXPECT_EQ(calls.load(), 6);
+}
+
+TEST(LiveTracker, PushedFramesWaitForAStalledPipelineInsteadOfRunningOutOfBuffers) {
+  RecordingReader rec(kRecording);
+  std::vector<SourceCamera> cams;
+  std::array<Image, 3> images;
+  for (CameraRole role : kHeadsetRoles) {
+    const auto& c = rec.cameras()[rec.camera_for_role(role)];
+    cams.push_back({role, c.width, c.height, c.format, c.rate_hz});
+    rec.read_image(rec.camera_for_role(role), 0, images[static_cast<std::size_t>(role)]);
+  }
+  auto source = std::make_unique<PushSource>(cams);
+  PushSource* push = source.get();
+  LiveTrackerOptions options = base_options();
+  options.capture_policy = DropPolicy::block;  // back-pressure: push() waits while the queue is full
+  LiveTracker live(std::move(source), kModel, options);
+  std::promise<void> go;
+  std::shared_future<void> released = go.get_future().share();
+  live.on_result([released](const LiveResult&) { released.wait(); });  // the first result stalls it all
+  live.start();
+  constexpr int kSets = 30;  // 90 frames: more than the capture queue, the synchronizer and the slots hold
+  std::atomic<int> refused{0}, pushed{0};
+  std::thread pusher([&] {
+    for (int k = 0; k < kSets; ++k) {
+      const Timestamp t = 1'000'000'000 + static_cast<Timestamp>(k) * 11'111'111;
+      for (CameraRole role : kHeadsetRoles) {
+        const Image& im = images[static_cast<std::size_t>(role)];
+        if (!push->push(role, im.data(), static_cast<int>(im.stride()), t)) ++refused;
+        ++pushed;
+      }
+    }
+  });
+  std::this_thread::sleep_for(300ms);  // the pusher fills everything and blocks on the full queue
+  EXPECT_LT(pushed.load(), 3 * kSets) << "the stalled pipeline should have held the pusher back";
+  go.set_value();
+  pusher.join();
+  LiveResult r;
+  int results = 0;
+  while (results < kSets && live.next(r, 5s)) ++results;
+  live.stop();
+  EXPECT_EQ(refused.load(), 0);
+  EXPECT_EQ(live.stats().source.pool_exhausted, 0u);
+  EXPECT_EQ(results, kSets);
 }
 
 TEST(LiveTracker, StartsAndStopsUnderLoadWithoutHangingOrLeaking) {

@@ -94,7 +94,10 @@ class ReplaySource : public FrameSource {
 class PushSource : public FrameSource {
  public:
   /// @param cameras  what will be pushed; push() refuses other roles, sizes or formats.
-  explicit PushSource(std::vector<SourceCamera> cameras, std::size_t pool_buffers = 24);
+  /// @param pool_buffers  buffers (and lent-frame records): more than a full capture queue and a
+  ///        synchronizer holding its most of every camera (24 + 3 × 5 with LiveTracker's defaults), so
+  ///        that a push() blocked by the queue's back-pressure never finds the pool empty.
+  explicit PushSource(std::vector<SourceCamera> cameras, std::size_t pool_buffers = 64);
   ~PushSource() override;
   std::vector<SourceCamera> cameras() const override;
   void start(FrameSink sink) override;
