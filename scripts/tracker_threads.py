@@ -47,7 +47,7 @@ def pin_compare(args) -> None:
             live.stop()
             os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
             frame = (t1 - t0) / (s1["results"] - s0["results"]) * 1e6
-            encode = (s1["encode_ns"] - s0["encode_ns"]) / (s1["encoder_runs"] - s0["encoder_runs"]) / 1e3
+            encode = (s1["encode_ns"] - s0["encode_ns"]) / (s1["results"] - s0["results"]) / 1e3
             print(f"pinned {pin!s:5}  {frame:6.1f} us per frame, encoder {encode:6.1f} us, "
                   f"same-window {frame / encode:.3f}")
 

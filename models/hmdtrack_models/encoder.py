@@ -131,19 +131,18 @@ class HeadsetEncoder(nn.Module):
         self.highpass_sigma = float(highpass_sigma)
         self.input_normalization = (float(input_normalization[0]), float(input_normalization[1]))
         if self.highpass_sigma > 0:
-            taps = torch.from_numpy(gaussian_taps(self.highpass_sigma))
+            taps = gaussian_taps(self.highpass_sigma)
             smallest = min(min(s) for s in self.input_sizes.values())
             if len(taps) // 2 >= smallest:
                 raise ValueError(f"highpass_sigma {highpass_sigma} px: the blur's radius {len(taps) // 2} is not "
                                  f"smaller than the {smallest}-pixel input")
-            self.register_buffer("highpass_taps", taps)
             # The blur as two matrix products (rows, then columns), the mirrored borders folded in:
             # ONNX Runtime runs a 64×64 product in microseconds, where a one-channel convolution with
             # padding ops took 0.3 ms of a 0.45 ms encoder run (measured). Derived, not saved.
             for role, (h, w) in self.input_sizes.items():
-                self.register_buffer(f"blur_rows_{role}", torch.from_numpy(blur_matrix(h, taps.numpy())),
+                self.register_buffer(f"blur_rows_{role}", torch.from_numpy(blur_matrix(h, taps)),
                                      persistent=False)
-                self.register_buffer(f"blur_cols_{role}", torch.from_numpy(blur_matrix(w, taps.numpy()).T.copy()),
+                self.register_buffer(f"blur_cols_{role}", torch.from_numpy(blur_matrix(w, taps).T.copy()),
                                      persistent=False)
         self.branches = nn.ModuleDict(
             {role: Branch(*self.input_sizes[role], base_width, kernel_size) for role in ROLES}

@@ -58,6 +58,16 @@ LiveTrackerOptions base_options() {
   return options;
 }
 
+/// The bundled recording's headset cameras, as a push source declares them, and each one's first image.
+void bundled_cameras(std::vector<SourceCamera>& cams, std::array<Image, 3>& images) {
+  RecordingReader rec(kRecording);
+  for (CameraRole role : kHeadsetRoles) {
+    const auto& c = rec.cameras()[rec.camera_for_role(role)];
+    cams.push_back({role, c.width, c.height, c.format, c.rate_hz});
+    rec.read_image(rec.camera_for_role(role), 0, images[static_cast<std::size_t>(role)]);
+  }
+}
+
 }  // namespace
 
 TEST(FramePool, HandsOutEachBufferOnceAndTakesItBackWithTheLastReference) {
@@ -225,8 +235,8 @@ TEST(LiveTracker, DeterministicReplayGivesTheReplayTrackersResults) {
   }
   const LiveStats s = live.stats();
   EXPECT_EQ(s.frames_in, 172u);
-  // Every result's encoder run is counted, warm-up runs not; their times add up to the total.
-  EXPECT_EQ(s.encoder_runs, got.size());
+  // Every result's encoder run is counted (one per result), warm-up runs not: their times add up.
+  EXPECT_EQ(s.results, got.size());
   std::uint64_t encode_ns = 0;
   for (const LiveResult& g : got) encode_ns += static_cast<std::uint64_t>(g.encode_ns);
   EXPECT_EQ(s.encode_ns, encode_ns);
@@ -235,14 +245,9 @@ TEST(LiveTracker, DeterministicReplayGivesTheReplayTrackersResults) {
 }
 
 TEST(LiveTracker, PushedFramesAndNoAllocationPerFrame) {
-  RecordingReader rec(kRecording);
   std::vector<SourceCamera> cams;
   std::array<Image, 3> images;
-  for (CameraRole role : kHeadsetRoles) {
-    const auto& c = rec.cameras()[rec.camera_for_role(role)];
-    cams.push_back({role, c.width, c.height, c.format, c.rate_hz});
-    rec.read_image(rec.camera_for_role(role), 0, images[static_cast<std::size_t>(role)]);
-  }
+  bundled_cameras(cams, images);
   auto source = std::make_unique<PushSource>(cams);
   PushSource* push = source.get();
   LiveTrackerOptions options = base_options();
@@ -371,14 +376,9 @@ TEST(LiveTracker, ACallbacksErrorEndsTheRunAndReachesTheCaller) {
 }
 
 TEST(LiveTracker, PushedFramesWaitForAStalledPipelineInsteadOfRunningOutOfBuffers) {
-  RecordingReader rec(kRecording);
   std::vector<SourceCamera> cams;
   std::array<Image, 3> images;
-  for (CameraRole role : kHeadsetRoles) {
-    const auto& c = rec.cameras()[rec.camera_for_role(role)];
-    cams.push_back({role, c.width, c.height, c.format, c.rate_hz});
-    rec.read_image(rec.camera_for_role(role), 0, images[static_cast<std::size_t>(role)]);
-  }
+  bundled_cameras(cams, images);
   auto source = std::make_unique<PushSource>(cams);
   PushSource* push = source.get();
   LiveTrackerOptions options = base_options();

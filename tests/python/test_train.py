@@ -20,6 +20,19 @@ from hmdtrack_models.export import export_checkpoint  # noqa: E402
 from hmdtrack_models.train import TrainConfig, load_checkpoint, train  # noqa: E402
 
 
+def worst_mu_difference(package, model, frames) -> float:
+    """max |mu_y| difference between ONNX Runtime through the C++ core and PyTorch over `frames`."""
+    encoder = hmdtrack.Encoder(package, intra_op_threads=1)
+    worst = 0.0
+    for frame in frames:
+        x = frame["inputs"]
+        mu, _ = encoder.run(x["mouth"], x["eye_left"], x["eye_right"])
+        with torch.no_grad():
+            t_mu, _ = model.encoder(*(torch.from_numpy(x[r])[None, None] for r in hmdtrack.ROLES))
+        worst = max(worst, float(np.abs(mu - t_mu.numpy()[0]).max()))
+    return worst
+
+
 def config(tmp_path, real_recording, synthetic_recording, name="t", **kw):
     args = {"real": [str(real_recording)], "synthetic": [str(synthetic_recording)], "out": str(tmp_path / name),
             "steps": 4, "batch": 4, "input_size": 32, "base_width": 4, "decoder_width": 8, "checkpoint_every": 2,
@@ -54,15 +67,8 @@ def test_export_from_a_checkpoint_matches_pytorch(tmp_path, real_recording, synt
     p = hmdtrack.ModelPackage.load(str(package))
     assert p.trained and "2 steps" in p.description
     model, _, _ = load_checkpoint(ckpt)
-    encoder = hmdtrack.Encoder(p, intra_op_threads=1)
-    worst = 0.0
-    for frame in list(hmdtrack.HeadsetFrames(str(real_recording), p.inputs))[:8]:  # real fixture frames
-        x = frame["inputs"]
-        mu, _ = encoder.run(x["mouth"], x["eye_left"], x["eye_right"])
-        with torch.no_grad():
-            t_mu, _ = model.encoder(*(torch.from_numpy(x[r])[None, None] for r in hmdtrack.ROLES))
-        worst = max(worst, float(np.abs(mu - t_mu.numpy()[0]).max()))
-    assert worst <= 1e-4
+    frames = list(hmdtrack.HeadsetFrames(str(real_recording), p.inputs))[:8]  # real fixture frames
+    assert worst_mu_difference(p, model, frames) <= 1e-4
 
 
 def test_int8_export_stays_close_to_pytorch(tmp_path, real_recording, synthetic_recording):
@@ -137,15 +143,7 @@ def test_highpass_model_exports_and_measures_statistics_of_what_it_sees(tmp_path
     np.testing.assert_allclose(model.encoder.pixel_mean_mouth[1].numpy(), seen.mean(axis=0), atol=1e-5)
     # The package's encoder does the log high-pass itself: ONNX Runtime through the C++ core matches.
     p = hmdtrack.ModelPackage.load(str(export_checkpoint(ckpt, tmp_path / "pkg", "test")))
-    encoder = hmdtrack.Encoder(p, intra_op_threads=1)
-    worst = 0.0
-    for frame in frames[:8]:
-        i = frame["inputs"]
-        mu, _ = encoder.run(i["mouth"], i["eye_left"], i["eye_right"])
-        with torch.no_grad():
-            t_mu, _ = model.encoder(*(torch.from_numpy(i[r])[None, None] for r in hmdtrack.ROLES))
-        worst = max(worst, float(np.abs(mu - t_mu.numpy()[0]).max()))
-    assert worst <= 1e-4
+    assert worst_mu_difference(p, model, frames[:8]) <= 1e-4
 
 
 def test_baseline_trains_without_real_frames(tmp_path, real_recording, synthetic_recording):

@@ -77,8 +77,8 @@ def _deterministic(recording: str, model: str, threads: int, int8: bool, seconds
         time.sleep(0.05)
     s1, elapsed = live.stats, time.perf_counter() - t0
     live.stop()
-    runs = max(1, s1["encoder_runs"] - s0["encoder_runs"])
-    return (s1["results"] - s0["results"]) / elapsed, (s1["encode_ns"] - s0["encode_ns"]) / runs / 1e6
+    n = max(1, s1["results"] - s0["results"])
+    return n / elapsed, (s1["encode_ns"] - s0["encode_ns"]) / n / 1e6
 
 
 def _realtime(recording: str, model: str, threads: int, int8: bool, seconds: float, speed: float) -> dict:

@@ -658,7 +658,6 @@ NB_MODULE(_core, m) {
         d["results"] = s.results;
         d["capture_dropped"] = s.capture_dropped;
         d["results_dropped"] = s.results_dropped;
-        d["encoder_runs"] = s.encoder_runs;
         d["encode_ns"] = s.encode_ns;
         d["sync"] = sync_stats_dict(s.sync);
         d["delivered"] = s.source.delivered;

@@ -56,8 +56,7 @@ struct LiveStats {
   std::uint64_t results = 0;
   std::uint64_t capture_dropped = 0; ///< dropped by the capture queue's policy (the pipeline fell behind)
   std::uint64_t results_dropped = 0; ///< results no poller took before the result queue overflowed
-  std::uint64_t encoder_runs = 0;    ///< encoder runs on camera frames (warm-up not counted)
-  std::uint64_t encode_ns = 0;       ///< their total time: the encoder's own share of the pipeline's
+  std::uint64_t encode_ns = 0;       ///< total encoder time of the results (warm-up not counted)
   SyncStats sync;                    ///< unmatched, out of order, left at the end, per role
   SourceStats source;                ///< pool exhaustion, late frames
 };

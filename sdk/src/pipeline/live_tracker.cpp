@@ -87,7 +87,7 @@ struct LiveTracker::Impl {
   BoundedQueue<int> free_slots;
   BoundedQueue<int> ready_slots;  // preprocessed, for the encoder
   struct Staged {  // what the earlier stages know of a set, for its result
-    Timestamp timestamp = 0, host_capture_ns = 0, sync_ns = 0, preprocess_ns = 0, encode_ns = 0;
+    Timestamp timestamp = 0, host_capture_ns = 0, sync_ns = 0, preprocess_ns = 0;
     std::array<Timestamp, 3> frame_timestamps{};
     std::array<std::uint64_t, 3> frame_sequence{};
     std::array<std::int64_t, 3> skew_ns{};
@@ -109,7 +109,6 @@ struct LiveTracker::Impl {
   std::thread inference;
   std::atomic<bool> finished{false};
   std::atomic<std::uint64_t> frames_in{0};
-  std::atomic<std::uint64_t> encoder_runs{0}, encode_ns_total{0};
   mutable std::mutex failure_mutex;
   std::exception_ptr failure;  // the pipeline's error, for the caller's thread (guarded by failure_mutex)
 
@@ -133,6 +132,7 @@ struct LiveTracker::Impl {
   mutable std::mutex stats_mutex;
   SyncStats sync_stats;
   std::uint64_t results_count = 0;
+  std::uint64_t encode_ns_total = 0;  // of the results counted (guarded by stats_mutex)
   std::uint64_t next_id = 0;
 
   Impl(std::unique_ptr<FrameSource> src, const std::filesystem::path& model, const LiveTrackerOptions& opts)
@@ -205,11 +205,7 @@ struct LiveTracker::Impl {
         }
         const Timestamp t0 = monotonic_now();
         encoder.run(*slot);
-        const Timestamp took = monotonic_now() - t0;
-        staged[static_cast<std::size_t>(*slot)].encode_ns = took;
-        encode_ns_total.fetch_add(static_cast<std::uint64_t>(took), std::memory_order_relaxed);
-        encoder_runs.fetch_add(1, std::memory_order_relaxed);
-        deliver(*slot);
+        deliver(*slot, monotonic_now() - t0);
       }
     } catch (...) {
       fail(std::current_exception());
@@ -263,8 +259,9 @@ struct LiveTracker::Impl {
     ready_slots.push(*slot);
   }
 
-  /// Inference thread: the regressor on an encoded slot, the result to everyone.
-  void deliver(int slot) {
+  /// Inference thread: the regressor on an encoded slot (its encoder run took `encode_ns`), the result
+  /// to everyone.
+  void deliver(int slot, Timestamp encode_ns) {
     LiveResult& out = work;
     const Staged& st = staged[static_cast<std::size_t>(slot)];
     const Timestamp t2 = monotonic_now();
@@ -275,7 +272,7 @@ struct LiveTracker::Impl {
     out.frame_timestamps = st.frame_timestamps;
     out.frame_sequence = st.frame_sequence;
     out.skew_ns = st.skew_ns;
-    out.encode_ns = st.encode_ns;
+    out.encode_ns = encode_ns;
     const int ny = encoder.y_dim();
     std::copy(encoder.mu(slot), encoder.mu(slot) + ny, out.y.begin());
     std::copy(encoder.log_sigma(slot), encoder.log_sigma(slot) + ny, out.log_sigma.begin());
@@ -299,6 +296,7 @@ struct LiveTracker::Impl {
     {
       std::lock_guard<std::mutex> lock(stats_mutex);
       out.sequence = results_count++;
+      encode_ns_total += static_cast<std::uint64_t>(encode_ns);
     }
     if (callback) callback(out);
     for (auto& s : sinks) s->write(out);
@@ -402,11 +400,10 @@ LiveStats LiveTracker::stats() const {
   {
     std::lock_guard<std::mutex> lock(d.stats_mutex);
     s.results = d.results_count;
+    s.encode_ns = d.encode_ns_total;  // in the same snapshot as the count
     s.sync = d.sync_stats;
   }
   s.capture_dropped = d.capture.dropped();
-  s.encoder_runs = d.encoder_runs.load();
-  s.encode_ns = d.encode_ns_total.load();
   s.results_dropped = d.results.dropped();
   s.source = d.source->stats();
   return s;
