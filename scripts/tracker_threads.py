@@ -2,11 +2,12 @@
 # SPDX-License-Identifier: Apache-2.0
 """Where the live tracker's time goes (docs/performance.md).
 
-Deterministic replay: CPU time per headset frame of each of the tracker's threads (hmdtrack-replay,
--sync, -infer, from /proc/self/task/*/stat) over a window. Real-time replay (--realtime): per second,
-the frames dropped and delivered late, and the slowest results' stage timings. --pin: deterministic
-windows alternately free and with hmdtrack-infer pinned alone on CPU 0 (every other thread on CPU 1),
-each with the pipeline's time per frame against its own encoder runs (the same-window overhead).
+Deterministic replay: CPU time and context switches per headset frame of each of the tracker's
+threads (hmdtrack-replay, -sync, -infer, from /proc/self/task/*/stat and status) over a window. Real-time replay (--realtime): per second,
+the frames dropped and delivered late, and the slowest results' stage timings. --pin: the overhead
+as hmdtrack bench measures it, in alternate rounds with the inference thread placed by the OS
+(inference_cpu=-1) and pinned alone on a CPU (the default), with the encoder's time in the pipeline
+against bare ONNX Runtime's.
 Usage: .venv/bin/python scripts/tracker_threads.py [--realtime | --pin] [--threads 1] [--seconds 4]"""
 
 import argparse
@@ -14,6 +15,8 @@ import os
 import time
 
 import hmdtrack
+import numpy as np
+from hmdtrack import bench
 
 
 def thread_cpu_s() -> dict[str, float]:
@@ -28,28 +31,36 @@ def thread_cpu_s() -> dict[str, float]:
     return out
 
 
+def switches() -> dict[str, tuple[int, int]]:
+    """Voluntary (it slept) and involuntary (it was preempted) context switches of each thread."""
+    out = {}
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{tid}/comm") as f:
+                name = f.read().strip()
+            with open(f"/proc/self/task/{tid}/status") as f:
+                fields = dict(line.split(":\t", 1) for line in f.read().splitlines() if ":\t" in line)
+        except FileNotFoundError:  # the thread has just ended
+            continue
+        out[f"{name} ({tid})"] = (int(fields["voluntary_ctxt_switches"]), int(fields["nonvoluntary_ctxt_switches"]))
+    return out
+
+
 def pin_compare(args) -> None:
-    for _ in range(4):
-        for pin in (False, True):
-            live = hmdtrack.LiveTracker.replay(args.recording, args.model, loop=True, preload=True,
-                                               intra_op_threads=args.threads)
-            live.start()
-            for _ in range(10):
-                live.next(5.0)
-            if pin:
-                for tid in os.listdir("/proc/self/task"):
-                    with open(f"/proc/self/task/{tid}/comm") as f:
-                        os.sched_setaffinity(int(tid), {0} if f.read().strip() == "hmdtrack-infer" else {1})
-            time.sleep(0.2)
-            s0, t0 = live.stats, time.perf_counter()
-            time.sleep(args.seconds / 8)
-            s1, t1 = live.stats, time.perf_counter()
-            live.stop()
-            os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
-            frame = (t1 - t0) / (s1["results"] - s0["results"]) * 1e6
-            encode = (s1["encode_ns"] - s0["encode_ns"]) / (s1["results"] - s0["results"]) / 1e3
-            print(f"pinned {pin!s:5}  {frame:6.1f} us per frame, encoder {encode:6.1f} us, "
-                  f"same-window {frame / encode:.3f}")
+    """As hmdtrack bench measures the overhead, for both placements: a deterministic window, then bare
+    ONNX Runtime on the CPU the inference thread ran on (the OS's choice when unpinned)."""
+    package = hmdtrack.ModelPackage.load(args.model)
+    rows = {"none": [], "auto": []}
+    for _ in range(8):
+        for placement, cpu in (("none", -1), ("auto", None)):
+            rate, encode_ms, pinned = bench._deterministic(args.recording, args.model, args.threads, False,
+                                                           args.seconds / 16, cpu)
+            bare = float(np.mean(bench._ort_only(package, args.threads, False, args.seconds / 16, pinned)))
+            rows[placement].append((1000 / rate / bare, encode_ms / bare, 1000 / rate / encode_ms))
+    for placement, r in rows.items():
+        ratio, encoder, same = np.median(np.array(r), axis=0)
+        print(f"inference_cpu={placement:4s}  overhead {ratio:.3f}  encoder in the pipeline / bare {encoder:.3f}  "
+              f"same-window {same:.3f}  (medians of 8 rounds)")
 
 
 def main() -> None:
@@ -69,16 +80,18 @@ def main() -> None:
     if not args.realtime:
         live.start()
         time.sleep(0.3)
-        c0, n0, t0 = thread_cpu_s(), live.stats["results"], time.perf_counter()
+        c0, w0, n0, t0 = thread_cpu_s(), switches(), live.stats["results"], time.perf_counter()
         time.sleep(args.seconds)
-        c1, n1, t1 = thread_cpu_s(), live.stats["results"], time.perf_counter()
+        c1, w1, n1, t1 = thread_cpu_s(), switches(), live.stats["results"], time.perf_counter()
         live.stop()
         n = n1 - n0
-        print(f"{(t1 - t0) / n * 1e6:.1f} us per headset frame, wall")
+        print(f"{(t1 - t0) / n * 1e6:.1f} us per headset frame, wall; inference thread on CPU {live.inference_cpu}")
         for name, cpu in c1.items():
             used = cpu - c0.get(name, cpu)
             if used > 0.01:
-                print(f"  {name:24s} {used / n * 1e6:7.1f} us CPU per frame ({used / (t1 - t0) * 100:.0f} % of a core)")
+                (v0, i0), (v1, i1) = w0.get(name, (0, 0)), w1.get(name, (0, 0))
+                print(f"  {name:24s} {used / n * 1e6:7.1f} us CPU per frame ({used / (t1 - t0) * 100:.0f} % of a "
+                      f"core), switches per frame: {(v1 - v0) / n:.2f} slept, {(i1 - i0) / n:.2f} preempted")
         return
     live.start()
     t0 = last = time.perf_counter()

@@ -3,6 +3,7 @@ add_library(hmdtrack STATIC
   src/util/error.cpp
   src/util/types.cpp
   src/util/files.cpp
+  src/util/affinity.cpp
   src/util/thread_name.cpp
   src/util/yaml_fields.cpp
   src/record/reader.cpp

@@ -8,7 +8,9 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <future>
+#include <map>
 #include <new>
 #include <stdexcept>
 #include <string>
@@ -24,6 +26,11 @@
 #include "hmdtrack/recording.hpp"
 #include "hmdtrack/source.hpp"
 #include "hmdtrack/tracker.hpp"
+
+#if defined(__linux__)
+#include <pthread.h>
+#include <sched.h>
+#endif
 
 namespace fs = std::filesystem;
 using namespace hmdtrack;
@@ -425,6 +432,112 @@ TEST(LiveTracker, StartsAndStopsUnderLoadWithoutHangingOrLeaking) {
     live.stop();  // must return with frames in flight, mid-inference or mid-sleep
   }
 }
+
+#if defined(__linux__)
+namespace {
+
+std::vector<int> cpus_of(const cpu_set_t& set) {
+  std::vector<int> cpus;
+  for (int cpu = 0; cpu < CPU_SETSIZE; ++cpu) {
+    if (CPU_ISSET(cpu, &set)) cpus.push_back(cpu);
+  }
+  return cpus;
+}
+
+std::vector<int> this_threads_cpus() {
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  EXPECT_EQ(pthread_getaffinity_np(pthread_self(), sizeof set, &set), 0);
+  return cpus_of(set);
+}
+
+/// The CPUs each of this process's threads may run on, by thread name (/proc/self/task).
+std::map<std::string, std::vector<int>> cpus_by_thread_name() {
+  std::map<std::string, std::vector<int>> out;
+  for (const auto& task : fs::directory_iterator("/proc/self/task")) {
+    std::ifstream comm(task.path() / "comm");
+    std::string name;
+    if (!std::getline(comm, name)) continue;  // the thread has just ended
+    cpu_set_t set;
+    CPU_ZERO(&set);
+    if (sched_getaffinity(std::stoi(task.path().filename().string()), sizeof set, &set) == 0) out[name] = cpus_of(set);
+  }
+  return out;
+}
+
+}  // namespace
+
+TEST(LiveTracker, PinsTheInferenceThreadAloneOnTheLastCpuAndDeliversOnThePipelineThread) {
+  const std::vector<int> cpus = this_threads_cpus();
+  if (cpus.size() < 2) GTEST_SKIP() << "needs two CPUs";
+  LiveTrackerOptions options = base_options();
+  options.encoder.intra_op_threads = 1;  // kAutoCpu pins only then
+  options.capture_policy = DropPolicy::block;
+  ReplayOptions replay;
+  replay.loop = true;
+  LiveTracker live(std::make_unique<ReplaySource>(kRecording, replay), kModel, options);
+  std::promise<std::pair<std::string, std::vector<int>>> seen;
+  std::atomic<bool> once{false};
+  live.on_result([&](const LiveResult&) {
+    if (once.exchange(true)) return;
+    char name[16] = {};
+    pthread_getname_np(pthread_self(), name, sizeof name);
+    seen.set_value({name, this_threads_cpus()});
+  });
+  live.start();
+  const std::vector<int> rest(cpus.begin(), cpus.end() - 1);
+  EXPECT_EQ(live.inference_cpu(), cpus.back());
+  EXPECT_EQ(this_threads_cpus(), cpus) << "start() gives the caller back its own CPUs";
+  auto callback = seen.get_future();
+  ASSERT_EQ(callback.wait_for(10s), std::future_status::ready);  // every thread has named itself by then
+  const auto [name, callback_cpus] = callback.get();
+  auto threads = cpus_by_thread_name();
+  EXPECT_EQ(threads["hmdtrack-infer"], std::vector<int>{cpus.back()});
+  EXPECT_EQ(threads["hmdtrack-sync"], rest);
+  EXPECT_EQ(threads["hmdtrack-replay"], rest);
+  EXPECT_EQ(name, "hmdtrack-sync") << "results are delivered on the pipeline thread, not the encoder's";
+  EXPECT_EQ(callback_cpus, rest);
+  live.stop();
+}
+
+TEST(LiveTracker, PinsNothingWhenAskedNotToOrWhenOnnxRuntimeTakesSeveralThreads) {
+  const std::vector<int> cpus = this_threads_cpus();
+  for (auto [threads, cpu] : {std::pair{1, kAnyCpu}, std::pair{2, kAutoCpu}}) {
+    LiveTrackerOptions options;
+    options.encoder.intra_op_threads = threads;
+    options.inference_cpu = cpu;
+    LiveTracker live(std::make_unique<ReplaySource>(kRecording), kModel, options);
+    live.start();
+    EXPECT_EQ(live.inference_cpu(), kAnyCpu) << threads;
+    LiveResult r;
+    ASSERT_TRUE(live.next(r, 10s));  // every thread has named itself by then
+    auto named = cpus_by_thread_name();
+    EXPECT_EQ(named["hmdtrack-infer"], cpus) << threads;
+    EXPECT_EQ(named["hmdtrack-sync"], cpus) << threads;
+    live.stop();
+  }
+}
+
+TEST(LiveTracker, RefusesAnInferenceCpuTheCallerMayNotUse) {
+  const std::vector<int> cpus = this_threads_cpus();
+  LiveTrackerOptions options = base_options();
+  options.inference_cpu = cpus.back() + 1;  // beyond the last allowed one
+  LiveTracker live(std::make_unique<ReplaySource>(kRecording), kModel, options);
+  try {
+    live.start();
+    FAIL() << "start() accepted CPU " << options.inference_cpu;
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("inference_cpu " + std::to_string(options.inference_cpu) + " is not among"),
+              std::string::npos)
+        << e.what();
+  }
+  EXPECT_EQ(this_threads_cpus(), cpus);
+  live.stop();  // nothing was started: returns
+  options.inference_cpu = -7;
+  LiveTracker odd(std::make_unique<ReplaySource>(kRecording), kModel, options);
+  EXPECT_THROW(odd.start(), Error);
+}
+#endif
 
 TEST(PushSource, RefusesWhatWasNotDeclared) {
   PushSource push({{CameraRole::mouth, 4, 4, PixelFormat::gray8, 90.0}});

@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -12,7 +13,7 @@ import pytest
 
 pytest.importorskip("onnx")
 
-from hmdtrack.bench import encoder_gflop  # noqa: E402
+from hmdtrack.bench import OVERHEAD_ROUNDS, encoder_gflop  # noqa: E402
 
 
 def test_flop_count_of_the_default_encoder(default_model):
@@ -41,4 +42,6 @@ def test_bench_prints_one_json_object(real_recording, default_model):
                 "achieved_gflops", "overhead_ratio_same_window", "pipeline_encode_ms_mean"):
         assert key in report, key
     assert report["fps_deterministic"] > 0 and report["latency_ms_p99"] >= report["latency_ms_p50"] > 0
-    assert report["pipeline_encode_ms_mean"] > 0 and len(report["overhead_ratio_rounds"]) == 8
+    assert report["pipeline_encode_ms_mean"] > 0 and len(report["overhead_ratio_rounds"]) == OVERHEAD_ROUNDS
+    cpus = sorted(os.sched_getaffinity(0))  # the small model runs on one thread fewer than the CPUs, at least one
+    assert report["inference_cpu"] == (cpus[-1] if report["intra_op_threads"] == 1 and len(cpus) > 1 else None)

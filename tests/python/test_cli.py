@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -141,3 +142,17 @@ def test_devices_lists_no_camera_on_a_machine_without_one():
     assert p.returncode == 0, p.stderr
     found = json.loads(p.stdout)["v4l2"]
     assert isinstance(found, list) and len(found) <= len(glob.glob("/dev/video*"))
+
+
+def test_run_places_the_inference_thread_as_told(real_recording, default_model):
+    ok = hmdtrack_cli("run", "--recording", str(real_recording), "--model", str(default_model), "--threads", "1",
+                      "--inference-cpu", "none", "--quiet")
+    assert ok.returncode == 0, ok.stderr
+    for bad in ("-3", "first"):
+        p = hmdtrack_cli("run", "--recording", str(real_recording), "--model", str(default_model),
+                         "--inference-cpu", bad)
+        assert p.returncode == 2 and "expected auto, none or a CPU number" in p.stderr, p.stderr
+    beyond = str(max(os.sched_getaffinity(0)) + 1)
+    p = hmdtrack_cli("run", "--recording", str(real_recording), "--model", str(default_model),
+                     "--inference-cpu", beyond)
+    assert p.returncode != 0 and f"inference_cpu {beyond} is not among the CPUs" in p.stderr, p.stderr

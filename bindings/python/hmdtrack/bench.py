@@ -49,9 +49,21 @@ def encoder_gflop(onnx_path: str) -> float:
     return flop / 1e9
 
 
-def _ort_only(package: ModelPackage, threads: int, int8: bool, seconds: float) -> list[float]:
+def _ort_only(package: ModelPackage, threads: int, int8: bool, seconds: float, cpu: int | None) -> list[float]:
     """Bare ONNX Runtime: the core's encoder run back to back on bound input tensors, timed in C++
-    (no Python, copy or result between runs): ms per run."""
+    (no Python, copy or result between runs), on `cpu` when the pipeline's inference thread was pinned
+    to it (two CPUs of a shared machine need not be equally fast at a given moment): ms per run."""
+    if cpu is None:
+        return _bare_runs(package, threads, int8, seconds)
+    allowed = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {cpu})
+    try:
+        return _bare_runs(package, threads, int8, seconds)
+    finally:
+        os.sched_setaffinity(0, allowed)
+
+
+def _bare_runs(package: ModelPackage, threads: int, int8: bool, seconds: float) -> list[float]:
     enc = Encoder(package, intra_op_threads=threads, int8=int8)
     shapes = {i["role"]: (i["height"], i["width"]) for i in package.inputs}
     x = {r: np.random.default_rng(0).random(shapes[r], dtype=np.float32) for r in ROLES}
@@ -64,11 +76,14 @@ def _ort_only(package: ModelPackage, threads: int, int8: bool, seconds: float) -
     return times
 
 
-def _deterministic(recording: str, model: str, threads: int, int8: bool, seconds: float) -> tuple[float, float]:
-    """Headset frames per second of the whole pipeline, frames decoded up front, never dropping, and
-    the mean time of its encoder runs (ms) over the same window. The tracker's own counts: the figure
-    is the pipeline's, not that of a Python loop taking every result (which would share the cores)."""
-    live = LiveTracker.replay(recording, model, loop=True, preload=True, intra_op_threads=threads, int8=int8)
+def _deterministic(recording: str, model: str, threads: int, int8: bool, seconds: float,
+                   cpu: int | None) -> tuple[float, float, int | None]:
+    """Headset frames per second of the whole pipeline, frames decoded up front, never dropping, the
+    mean time of its encoder runs (ms) over the same window, and the CPU its inference thread ran on.
+    The tracker's own counts: the figure is the pipeline's, not that of a Python loop taking every
+    result (which would share the cores)."""
+    live = LiveTracker.replay(recording, model, loop=True, preload=True, intra_op_threads=threads, int8=int8,
+                              inference_cpu=cpu)
     live.start()
     for _ in range(10):
         live.next(5.0)
@@ -78,12 +93,13 @@ def _deterministic(recording: str, model: str, threads: int, int8: bool, seconds
     s1, elapsed = live.stats, time.perf_counter() - t0
     live.stop()
     n = max(1, s1["results"] - s0["results"])
-    return n / elapsed, (s1["encode_ns"] - s0["encode_ns"]) / n / 1e6
+    return n / elapsed, (s1["encode_ns"] - s0["encode_ns"]) / n / 1e6, live.inference_cpu
 
 
-def _realtime(recording: str, model: str, threads: int, int8: bool, seconds: float, speed: float) -> dict:
+def _realtime(recording: str, model: str, threads: int, int8: bool, seconds: float, speed: float,
+              cpu: int | None) -> dict:
     live = LiveTracker.replay(recording, model, realtime=True, speed=speed, loop=True, preload=True,
-                              intra_op_threads=threads, int8=int8)
+                              intra_op_threads=threads, int8=int8, inference_cpu=cpu)
     live.start()
     latencies, n, t0 = [], 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
@@ -141,13 +157,14 @@ def _python_peer(recording: str, model: str, threads: int, seconds: float) -> fl
     return n / (time.perf_counter() - t0)
 
 
-OVERHEAD_ROUNDS = 8  # bare ORT and the pipeline alternate: each ratio compares two adjacent windows
+OVERHEAD_ROUNDS = 16  # bare ORT and the pipeline alternate: each ratio compares two adjacent windows
 
 
 def _block(recording: str, model: str, threads: int, int8: bool, seconds: float, speed: float,
-           peer: bool) -> dict:
+           peer: bool, cpu: int | None) -> dict:
     """One model's figures. The overhead ratio is the median over rounds of (pipeline time per frame /
-    bare ORT mean) with the two measured one right after the other in each round: on a shared machine
+    bare ORT mean) with the two measured one right after the other in each round, bare ORT on the CPU
+    the pipeline ran its encoder on: on a shared machine
     bare ORT's own speed moves between seconds by as much as the whole overhead, so figures taken far
     apart do not compare. The same-window ratio divides the pipeline's time per frame by its own
     encoder runs' mean over the same window: what the pipeline adds beyond the encoder, immune to
@@ -157,8 +174,8 @@ def _block(recording: str, model: str, threads: int, int8: bool, seconds: float,
     ort_ms: list[float] = []
     rates, ratios, same_window, encode_ms = [], [], [], []
     for _ in range(OVERHEAD_ROUNDS):
-        window = _ort_only(package, threads, int8, seconds / OVERHEAD_ROUNDS)
-        rate, encode = _deterministic(recording, model, threads, int8, seconds / OVERHEAD_ROUNDS)
+        rate, encode, pinned = _deterministic(recording, model, threads, int8, seconds / OVERHEAD_ROUNDS, cpu)
+        window = _ort_only(package, threads, int8, seconds / OVERHEAD_ROUNDS, pinned)
         ort_ms += window
         rates.append(rate)
         encode_ms.append(encode)
@@ -168,12 +185,13 @@ def _block(recording: str, model: str, threads: int, int8: bool, seconds: float,
     p50 = float(np.percentile(ort_ms, 50))
     fps = float(np.median(rates))
     out = {"model": model, "encoder": "int8" if int8 else "float", "intra_op_threads": threads,
+           "inference_cpu": pinned,
            "fps_deterministic": fps, "ort_only_ms_p50": p50, "ort_only_ms_mean": float(np.mean(ort_ms)),
            "overhead_ratio": float(np.median(ratios)), "overhead_ratio_rounds": ratios,
            "overhead_ratio_same_window": float(np.median(same_window)),
            "pipeline_encode_ms_mean": float(np.median(encode_ms)),
            "gflop_per_frame": gflop, "achieved_gflops": gflop / (p50 / 1e3)}
-    out.update(_realtime(recording, model, threads, int8, seconds, speed))
+    out.update(_realtime(recording, model, threads, int8, seconds, speed, cpu))
     if peer:
         peer_fps = _python_peer(recording, model, threads, seconds)
         out["python_peer_fps"] = peer_fps
@@ -198,15 +216,18 @@ def bench_main(args) -> int:
     threads = args.threads or max(1, cpus - 1)
     paper_threads = args.paper_threads or cpus
     report = {"machine": {"cpus": cpus}, "seconds_per_figure": args.seconds}
-    report.update(_block(str(args.recording), str(args.model), threads, False, args.seconds, args.speed, True))
+    report.update(_block(str(args.recording), str(args.model), threads, False, args.seconds, args.speed, True,
+                         args.inference_cpu))
     if not args.no_paper_size:
         try:
             with tempfile.TemporaryDirectory() as tmp:
                 print("bench: exporting and quantizing the paper-size encoder (random weights) ...", file=sys.stderr)
                 pkg = str(paper_size_package(Path(tmp), str(args.recording)))
                 report["paper_size"] = {
-                    "float": _block(str(args.recording), pkg, paper_threads, False, args.seconds, args.speed, False),
-                    "int8": _block(str(args.recording), pkg, paper_threads, True, args.seconds, args.speed, False),
+                    "float": _block(str(args.recording), pkg, paper_threads, False, args.seconds, args.speed, False,
+                                    args.inference_cpu),
+                    "int8": _block(str(args.recording), pkg, paper_threads, True, args.seconds, args.speed, False,
+                                   args.inference_cpu),
                 }
         except ImportError as e:
             report["paper_size"] = {"error": f"needs PyTorch and onnx to make the encoder ({e})"}

@@ -13,6 +13,25 @@ from . import Error, LiveTracker, onnxruntime_version, version
 PREVIEW_DIMS = 4  # z values shown per row by `run`
 
 
+def _cpu_arg(text: str) -> int | None:
+    """--inference-cpu: auto (None), none (-1) or a CPU number."""
+    if text == "auto":
+        return None
+    if text == "none":
+        return -1
+    try:
+        cpu = int(text)
+    except ValueError:
+        cpu = -1
+    if cpu < 0:
+        raise argparse.ArgumentTypeError(f"expected auto, none or a CPU number, got {text!r}")
+    return cpu
+
+
+_CPU_HELP = ("the CPU the inference thread runs on, alone among the tracker's threads: auto (the last CPU when "
+             "ONNX Runtime runs on one thread), none (the OS places every thread) or a CPU number")
+
+
 def _run(args: argparse.Namespace) -> int:
     osc = None
     if args.osc is not None:
@@ -22,6 +41,7 @@ def _run(args: argparse.Namespace) -> int:
             return 2
         osc = (host or "127.0.0.1", int(port))
     common = {"intra_op_threads": args.threads, "int8": args.int8, "osc": osc, "provider": args.provider,
+              "inference_cpu": args.inference_cpu,
               "csv": None if args.out is None else str(args.out),
               "calibration": None if args.calibration is None else str(args.calibration)}
     if (args.recording is None) == (not args.v4l2):
@@ -248,6 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--model", type=Path, required=True, help="model package folder (docs/model-package.md)")
     run.add_argument("--out", type=Path, help="write '#timestamp [ns],z0..' rows to this CSV file")
     run.add_argument("--threads", type=int, default=0, help="ONNX Runtime intra-op threads (0: its default)")
+    run.add_argument("--inference-cpu", type=_cpu_arg, default=None, metavar="auto|none|N", help=_CPU_HELP)
     run.add_argument("--realtime", action="store_true",
                      help="pace the replay by its timestamps, like live cameras (frames may drop); default: "
                           "deterministic, every frame at the pipeline's pace")
@@ -331,6 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="ONNX Runtime intra-op threads for --model (0: one CPU fewer than there are, at least one)")
     be.add_argument("--paper-threads", type=int, default=0,
                     help="ONNX Runtime intra-op threads for the paper-size encoder (0: one per CPU)")
+    be.add_argument("--inference-cpu", type=_cpu_arg, default=None, metavar="auto|none|N", help=_CPU_HELP)
     be.add_argument("--seconds", type=float, default=4.0, help="measuring time per figure")
     be.add_argument("--speed", type=float, default=1.0, help="real-time replay speed factor")
     be.add_argument("--no-paper-size", action="store_true", help="skip the paper-size encoder (needs PyTorch)")

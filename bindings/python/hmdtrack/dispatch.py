@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """Results by callback from Python: `LiveTracker.on_result(callback)`.
 
-The C++ tracker can call a function on its inference thread, but a Python callback there would need
+The C++ tracker can call a function on its pipeline thread, but a Python callback there would need
 the GIL on that thread, and every frame would then wait for whatever Python is doing. Instead one
 Python thread of its own takes the results in order (`LiveTracker.next`, which waits with the GIL
 released) and calls the callback with each: the pipeline never waits for Python, and a slow callback

@@ -525,7 +525,8 @@ NB_MODULE(_core, m) {
                                double speed, bool loop, int threads, bool int8,
                                const std::map<std::string, std::array<int, 4>>& crops,
                                std::optional<std::pair<std::string, int>> osc, std::optional<std::filesystem::path> csv,
-                               std::optional<std::filesystem::path> calibration, bool preload, const std::string& provider) {
+                               std::optional<std::filesystem::path> calibration, bool preload, const std::string& provider,
+                               std::optional<int> inference_cpu) {
             ReplayOptions replay;
             replay.preload = preload;
             replay.realtime = realtime;
@@ -538,16 +539,17 @@ NB_MODULE(_core, m) {
             // Deterministic replay never drops: the queue holds the source back instead.
             options.capture_policy = realtime ? DropPolicy::drop_oldest : DropPolicy::block;
             if (!realtime) options.sync_queue = 16;
+            options.inference_cpu = inference_cpu.value_or(kAutoCpu);
             return make_live(std::make_unique<ReplaySource>(recording, replay), model, options, osc, csv);
           }, "recording"_a, "model"_a, "realtime"_a = false, "speed"_a = 1.0, "loop"_a = false,
           "intra_op_threads"_a = 0, "int8"_a = false, "crops"_a = std::map<std::string, std::array<int, 4>>{},
           "osc"_a = nb::none(), "csv"_a = nb::none(), "calibration"_a = nb::none(), "preload"_a = false, "provider"_a = "cpu",
-          nb::rv_policy::take_ownership,
+          "inference_cpu"_a = nb::none(), nb::rv_policy::take_ownership,
           "A tracker replaying a recording: realtime (paced, may drop like a live camera) or deterministic.")
       .def_static("v4l2", [](const std::vector<std::map<std::string, std::string>>& cameras, const std::filesystem::path& model,
                              int threads, bool int8, std::optional<std::pair<std::string, int>> osc,
                              std::optional<std::filesystem::path> csv, std::optional<std::filesystem::path> calibration,
-                             const std::string& provider) {
+                             const std::string& provider, std::optional<int> inference_cpu) {
             std::vector<V4l2Camera> cams;
             for (const auto& c : cameras) {
               const SourceCamera s = camera_arg(c, "v4l2");
@@ -566,25 +568,29 @@ NB_MODULE(_core, m) {
             LiveTrackerOptions options;
             options.encoder = {threads, int8, provider, /*spin=*/false};
             options.crops = crops_or_calibration({}, calibration);
+            options.inference_cpu = inference_cpu.value_or(kAutoCpu);
             return make_live(std::make_unique<V4l2Source>(cams), model, options, osc, csv);
           }, "cameras"_a, "model"_a, "intra_op_threads"_a = 0, "int8"_a = false, "osc"_a = nb::none(),
-          "csv"_a = nb::none(), "calibration"_a = nb::none(), "provider"_a = "cpu", nb::rv_policy::take_ownership,
+          "csv"_a = nb::none(), "calibration"_a = nb::none(), "provider"_a = "cpu", "inference_cpu"_a = nb::none(),
+          nb::rv_policy::take_ownership,
           "A live tracker on V4L2 cameras: cameras = [{'device': '/dev/video0', 'role': 'mouth', 'width': '400', "
           "'height': '400', 'format': 'gray8', 'rate_hz': '90', 'exposure': '40'}, ...].")
       .def_static("push_source", [](const std::vector<std::map<std::string, std::string>>& cameras,
                                     const std::filesystem::path& model, int threads, bool int8, bool realtime,
                                     std::optional<std::pair<std::string, int>> osc, std::optional<std::filesystem::path> csv,
-                                    std::optional<std::filesystem::path> calibration, const std::string& provider) {
+                                    std::optional<std::filesystem::path> calibration, const std::string& provider,
+                                    std::optional<int> inference_cpu) {
             std::vector<SourceCamera> cams;
             for (const auto& c : cameras) cams.push_back(camera_arg(c, "push"));
             LiveTrackerOptions options;
             options.encoder = {threads, int8, provider, /*spin=*/!realtime};
             options.capture_policy = realtime ? DropPolicy::drop_oldest : DropPolicy::block;
             options.crops = crops_or_calibration({}, calibration);
+            options.inference_cpu = inference_cpu.value_or(kAutoCpu);
             return make_live(std::make_unique<PushSource>(cams), model, options, osc, csv);
           }, "cameras"_a, "model"_a, "intra_op_threads"_a = 0, "int8"_a = false, "realtime"_a = true,
           "osc"_a = nb::none(), "csv"_a = nb::none(), "calibration"_a = nb::none(), "provider"_a = "cpu",
-          nb::rv_policy::take_ownership,
+          "inference_cpu"_a = nb::none(), nb::rv_policy::take_ownership,
           "A tracker fed by push(): cameras = [{'role': 'mouth', 'width': '400', 'height': '400', 'format': 'gray8', "
           "'rate_hz': '90'}, ...]. realtime: a full queue drops its oldest frame; else push() waits.")
       .def("push", [](LiveTracker& t, const std::string& role_name, nb::handle array, Timestamp device_ns,
@@ -630,6 +636,11 @@ NB_MODULE(_core, m) {
             drop_lent_arrays();
           })
       .def_prop_ro("finished", &LiveTracker::finished)
+      .def_prop_ro("inference_cpu", [](const LiveTracker& t) -> std::optional<int> {
+            const int cpu = t.inference_cpu();
+            return cpu >= 0 ? std::optional<int>(cpu) : std::nullopt;
+          }, "the CPU start() pinned the inference thread to, or None (inference_cpu=None: the last CPU "
+             "when ONNX Runtime runs on one thread and another is left; -1: none; N: CPU N)")
       .def("next", [](LiveTracker& t, double timeout_s) -> std::optional<LiveResult> {
             // Wait in short slices with the GIL released, so that Ctrl-C (a pending signal) ends the wait.
             auto result = std::make_unique<LiveResult>();

@@ -61,7 +61,7 @@ struct LiveStats {
   SourceStats source;                ///< pool exhaustion, late frames
 };
 
-/// @brief Receives every result on the inference thread (after the callback).
+/// @brief Receives every result on the pipeline thread (after the callback).
 class ResultSink {
  public:
   virtual ~ResultSink() = default;
@@ -101,8 +101,21 @@ class OscSender : public ResultSink {
   std::uint64_t sent_ = 0, dropped_ = 0;
 };
 
+/// LiveTrackerOptions::inference_cpu: the last CPU the starting thread may run on, when ONNX Runtime
+/// runs on one thread and another CPU is left for the rest; otherwise wherever the OS puts it.
+inline constexpr int kAutoCpu = -2;
+/// LiveTrackerOptions::inference_cpu: no pinning, the OS places every thread.
+inline constexpr int kAnyCpu = -1;
+
 struct LiveTrackerOptions {
   EncoderOptions encoder;
+  /// The CPU the inference thread runs on, alone among the tracker's threads: the pipeline thread
+  /// and the source's threads run on the other CPUs the starting thread may use (Linux; elsewhere
+  /// nothing is pinned). A core of its own keeps ONNX Runtime's working set in that core's caches:
+  /// left to the OS, the tracker's other threads visit it and the encoder ran 10-20 % slower
+  /// (docs/performance.md). kAutoCpu, kAnyCpu, or a CPU number (start() refuses one the starting
+  /// thread may not use). ONNX Runtime's own intra-op threads, if more than one, are not pinned.
+  int inference_cpu = kAutoCpu;
   std::map<CameraRole, CropBox> crops;   ///< per role; the whole image when absent
   /// Live: the capture queue drops its oldest frame when the pipeline falls behind (never stalls the
   /// camera). Deterministic: it blocks the source, so nothing is dropped.
@@ -118,9 +131,9 @@ struct LiveTrackerOptions {
 };
 
 /// @brief Threads: the source's own (capture); the pipeline thread (sync, preprocessing into one of two
-/// encoder slots); the inference thread (encoder, regressor, delivery), which runs set t while the
-/// pipeline thread preprocesses set t+1. stop() is two-phase: the source stops and the queues close,
-/// the threads are joined; only then is anything freed.
+/// encoder slots, and delivery: regressor, result, callback, sinks); the inference thread (the encoder
+/// alone), which runs set t while the pipeline thread preprocesses set t+1. stop() is two-phase: the
+/// source stops and the queues close, the threads are joined; only then is anything freed.
 class LiveTracker {
  public:
   LiveTracker(std::unique_ptr<FrameSource> source, const std::filesystem::path& model,
@@ -129,8 +142,9 @@ class LiveTracker {
   LiveTracker(const LiveTracker&) = delete;
   LiveTracker& operator=(const LiveTracker&) = delete;
 
-  /// Called with every result on the inference thread; set before start(). Keep it short: the next
-  /// encoder run waits for it (from Python, `on_result` takes results on a thread of its own).
+  /// Called with every result on the pipeline thread; set before start(). Keep it short: the next
+  /// set's preprocessing waits for it, and the encoder once that set is late (from Python,
+  /// `on_result` takes results on a thread of its own).
   void on_result(std::function<void(const LiveResult&)> callback);
   /// Adds a sink (kept alive by the tracker); before start().
   void add_sink(std::shared_ptr<ResultSink> sink);
@@ -144,6 +158,8 @@ class LiveTracker {
   /// The newest result so far; false before the first.
   bool latest(LiveResult& out) const;
   LiveStats stats() const;
+  /// The CPU the inference thread was pinned to by start(), or kAnyCpu.
+  int inference_cpu() const;
   const ModelManifest& manifest() const;
   FrameSource& source();
 

@@ -73,14 +73,17 @@ class BoundedQueue {
     if (!not_empty_.wait_for(lock, timeout, [&] { return closed_ || size_ > 0; }) || size_ == 0) {
       return std::nullopt;
     }
-    std::optional<T> item(std::move(ring_[head_]));
-    pop_front_locked();
-    lock.unlock();
-    not_full_.notify_one();
-    return item;
+    return take_front(lock);
   }
 
-  std::optional<T> try_pop() { return pop(std::chrono::nanoseconds(0)); }
+  /// The oldest item if there is one, without waiting (pop() with a zero timeout would still make a
+  /// timed futex wait on an empty queue, and be switched out for it: microseconds each, per call).
+  std::optional<T> try_pop() {
+    if (!available_.load(std::memory_order_acquire)) return std::nullopt;
+    std::unique_lock<std::mutex> lock(mutex_);
+    if (size_ == 0) return std::nullopt;
+    return take_front(lock);
+  }
 
   void close() {
     {
@@ -113,6 +116,14 @@ class BoundedQueue {
   }
 
  private:
+  std::optional<T> take_front(std::unique_lock<std::mutex>& lock) {
+    std::optional<T> item(std::move(ring_[head_]));
+    pop_front_locked();
+    lock.unlock();
+    not_full_.notify_one();
+    return item;
+  }
+
   void pop_front_locked() {
     ring_[head_] = T();  // release what the slot held (a frame goes back to its pool)
     head_ = (head_ + 1) % ring_.size();

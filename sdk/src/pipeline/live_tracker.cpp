@@ -10,6 +10,8 @@
 
 #include "hmdtrack/error.hpp"
 #include "hmdtrack/model_package.hpp"
+#include "util/affinity.hpp"
+#include "util/doorbell.hpp"
 #include "util/thread_name.hpp"
 
 namespace hmdtrack {
@@ -23,7 +25,7 @@ EncoderOptions with_slots(EncoderOptions options, int slots) {
   return options;
 }
 
-/// The pipeline thread's way out when the slots are closed (stop(), or inference failed).
+/// The pipeline thread's way out when the inference thread has ended (it failed).
 struct StopStaging {};
 
 /// Frames the synchronizer is holding, per role, in push order, with their sync ids.
@@ -60,6 +62,64 @@ class Held {
   std::size_t size_ = 0;
 };
 
+/// Where start() puts the threads: `inference` (or kAnyCpu) for the inference thread, `rest` for the
+/// others (empty: unpinned).
+struct Placement {
+  int inference = kAnyCpu;
+  std::vector<int> rest;
+};
+
+Placement place_threads(const LiveTrackerOptions& opts) {
+  const std::vector<int> cpus = detail::allowed_cpus();
+  Placement p;
+  if (opts.inference_cpu >= 0) {
+    if (cpus.empty()) return p;  // a platform that does not pin
+    if (std::find(cpus.begin(), cpus.end(), opts.inference_cpu) == cpus.end()) {
+      throw Error("LiveTracker: inference_cpu " + std::to_string(opts.inference_cpu) +
+                  " is not among the CPUs the starting thread may run on (" + detail::cpu_list(cpus) + ")");
+    }
+    p.inference = opts.inference_cpu;
+  } else if (opts.inference_cpu == kAutoCpu) {
+    if (opts.encoder.intra_op_threads != 1 || cpus.size() < 2) return p;
+    p.inference = cpus.back();
+  } else if (opts.inference_cpu != kAnyCpu) {
+    throw Error("LiveTracker: inference_cpu must be a CPU number, kAutoCpu or kAnyCpu, got " +
+                std::to_string(opts.inference_cpu));
+  } else {
+    return p;
+  }
+  for (int cpu : cpus) {
+    if (cpu != p.inference) p.rest.push_back(cpu);
+  }
+  if (p.rest.empty()) p.rest = cpus;  // one CPU: the others share it
+  return p;
+}
+
+/// Runs the calling thread on `cpus` until the end of the scope (threads started meanwhile inherit
+/// them), then on what it had.
+class RunThisThreadOn {
+ public:
+  explicit RunThisThreadOn(const std::vector<int>& cpus) : before_(detail::allowed_cpus()) {
+    if (!cpus.empty()) {
+      detail::run_this_thread_on(cpus);
+      restore_ = true;
+    }
+  }
+  ~RunThisThreadOn() {
+    if (!restore_) return;
+    try {
+      detail::run_this_thread_on(before_);
+    } catch (const Error&) {  // it ran on them a moment ago
+    }
+  }
+  RunThisThreadOn(const RunThisThreadOn&) = delete;
+  RunThisThreadOn& operator=(const RunThisThreadOn&) = delete;
+
+ private:
+  std::vector<int> before_;
+  bool restore_ = false;
+};
+
 double tolerance_rate(const std::vector<SourceCamera>& cams) {
   double rate = 0;
   for (const auto& c : cams) rate = std::max(rate, c.rate_hz);
@@ -79,13 +139,25 @@ struct LiveTracker::Impl {
   Synchronizer sync;
   std::array<Held, 3> held;
   BoundedQueue<FrameRef> capture;
-  // Two stages over two encoder slots: the pipeline thread preprocesses set t+1 into one slot while
-  // the inference thread runs the encoder on set t in the other and delivers its result. Slot numbers
-  // go round these two queues. (A third stage, delivery on a thread of its own, measured slower on
-  // two cores: docs/performance.md.)
+  // Two stages over two encoder slots: the pipeline thread synchronizes and preprocesses set t+1 into
+  // one slot while the inference thread runs the encoder on set t in the other; the pipeline thread
+  // then delivers set t (regressor, result, callback, sinks) and reuses its slot. The inference
+  // thread does nothing but encoder runs: whatever else it touched between them (the regressor's
+  // 256 KB, a result, the queues' wake-ups) would be evicting ONNX Runtime's working set from its
+  // core's caches, and the next run would pay for it (docs/performance.md). Slot numbers go
+  // staged → encoded → delivered (idle) → staged.
   static constexpr int kSlots = 2;
-  BoundedQueue<int> free_slots;
   BoundedQueue<int> ready_slots;  // preprocessed, for the encoder
+  struct Encoded {
+    int slot = -1;
+    Timestamp encode_ns = 0;
+  };
+  BoundedQueue<Encoded> encoded;  // run through the encoder, for delivery (never more than kSlots)
+  std::array<int, kSlots> idle_slots{};  // delivered, free to stage into (pipeline thread only)
+  int idle_count = 0;
+  // The pipeline thread's one place to sleep: rung by every frame queued for it, every encoder run
+  // done and every close of those two queues.
+  detail::Doorbell bell;
   struct Staged {  // what the earlier stages know of a set, for its result
     Timestamp timestamp = 0, host_capture_ns = 0, sync_ns = 0, preprocess_ns = 0;
     std::array<Timestamp, 3> frame_timestamps{};
@@ -108,6 +180,7 @@ struct LiveTracker::Impl {
   std::thread pipeline;
   std::thread inference;
   std::atomic<bool> finished{false};
+  Placement placement;
   std::atomic<std::uint64_t> frames_in{0};
   mutable std::mutex failure_mutex;
   std::exception_ptr failure;  // the pipeline's error, for the caller's thread (guarded by failure_mutex)
@@ -128,7 +201,7 @@ struct LiveTracker::Impl {
   mutable std::mutex latest_mutex;
   LiveResult latest;
   bool has_latest = false;
-  LiveResult work;  // the result being built (inference thread only)
+  LiveResult work;  // the result being built (pipeline thread only)
   mutable std::mutex stats_mutex;
   SyncStats sync_stats;
   std::uint64_t results_count = 0;
@@ -144,8 +217,8 @@ struct LiveTracker::Impl {
         sync(Synchronizer::tolerance_for_rate(tolerance_rate(source->cameras())), opts.sync_queue),
         held{Held(opts.sync_queue + 1), Held(opts.sync_queue + 1), Held(opts.sync_queue + 1)},
         capture(opts.capture_queue, opts.capture_policy),
-        free_slots(kSlots, DropPolicy::block),
         ready_slots(kSlots, DropPolicy::block),
+        encoded(kSlots, DropPolicy::block),
         spin_ns(spins(opts.encoder) ? std::chrono::microseconds(500) : std::chrono::microseconds(0)),
         results(opts.result_queue, DropPolicy::drop_oldest) {
     const ModelManifest& m = package.manifest();
@@ -168,21 +241,15 @@ struct LiveTracker::Impl {
     }
   }
 
+  bool failed() const {
+    std::lock_guard<std::mutex> lock(failure_mutex);
+    return failure != nullptr;
+  }
+
+  /// The pipeline thread: sync and preprocessing of every frame, delivery of every encoded set.
   void run() {
     try {
-      while (true) {
-        auto frame = capture.pop(std::chrono::milliseconds(5));
-        if (!frame) {
-          if (capture.closed()) break;
-          if (source->finished() && capture.size() == 0) {
-            sync.flush();
-            for (auto& h : held) h.release_before(std::nullopt);
-            break;
-          }
-          continue;
-        }
-        accept(std::move(*frame));
-      }
+      stage();
     } catch (const StopStaging&) {
     } catch (...) {
       fail(std::current_exception());
@@ -191,10 +258,41 @@ struct LiveTracker::Impl {
       std::lock_guard<std::mutex> lock(stats_mutex);
       sync_stats = sync.stats();
     }
-    ready_slots.close();  // the inference thread finishes what is staged, then ends the results
+    ready_slots.close();  // the inference thread runs what is staged, then closes `encoded`
+    // What is still in the encoder is delivered in order, until the inference thread ends (after an
+    // error only taken, not delivered: the inference thread is never left waiting on this one).
+    while (auto e = encoded.pop(std::chrono::hours(24))) {
+      if (failed()) continue;
+      try {
+        deliver(*e);
+      } catch (...) {
+        fail(std::current_exception());
+      }
+    }
+    finished.store(true);
+    results.close();
   }
 
-  /// The inference thread: the encoder, regressor and delivery for each staged set, in order.
+  void stage() {
+    while (true) {
+      const std::uint64_t seen = bell.rings();  // read before looking: a ring after it ends the wait
+      while (auto e = encoded.try_pop()) deliver(*e);
+      if (auto frame = capture.try_pop()) {
+        accept(std::move(*frame));
+        continue;
+      }
+      if (capture.closed() || encoded.closed()) return;  // stop(), or the inference thread failed
+      if (source->finished() && capture.size() == 0) {
+        sync.flush();
+        for (auto& h : held) h.release_before(std::nullopt);
+        return;
+      }
+      // (a source that finishes rings nobody: its end is seen within the timeout)
+      bell.wait(seen, std::chrono::milliseconds(5), spin_ns);
+    }
+  }
+
+  /// The inference thread: the encoder on each staged set, in order, and nothing else.
   void infer() {
     try {
       while (true) {
@@ -205,14 +303,29 @@ struct LiveTracker::Impl {
         }
         const Timestamp t0 = monotonic_now();
         encoder.run(*slot);
-        deliver(*slot, monotonic_now() - t0);
+        encoded.push({*slot, monotonic_now() - t0});
+        bell.ring();
       }
     } catch (...) {
       fail(std::current_exception());
-      free_slots.close();  // the pipeline thread must not wait for a slot that will not come back
     }
-    finished.store(true);
-    results.close();
+    encoded.close();  // the pipeline thread must not wait for a slot that will not come back
+    bell.ring();
+  }
+
+  /// Pipeline thread: a slot to stage into — an idle one, or the next the encoder is done with, once
+  /// delivered (at most one encoder run away).
+  int acquire_slot() {
+    while (idle_count == 0) {
+      const std::uint64_t seen = bell.rings();
+      if (auto e = encoded.try_pop()) {
+        deliver(*e);
+        continue;
+      }
+      if (encoded.closed()) throw StopStaging{};
+      bell.wait(seen, std::chrono::milliseconds(50), spin_ns);
+    }
+    return idle_slots[static_cast<std::size_t>(--idle_count)];
   }
 
   void accept(FrameRef frame) {
@@ -235,12 +348,8 @@ struct LiveTracker::Impl {
 
   /// Pipeline thread: preprocesses a synchronized set into a free input slot and hands it on.
   void process(const SyncedSet& set, Timestamp arrived) {
-    auto slot = free_slots.pop(std::chrono::hours(24), spin_ns);  // at most one encoder run away
-    if (!slot) {
-      if (free_slots.closed()) throw StopStaging{};
-      throw Error("LiveTracker: internal: no input slot came back");
-    }
-    Staged& st = staged[static_cast<std::size_t>(*slot)];
+    const int slot = acquire_slot();
+    Staged& st = staged[static_cast<std::size_t>(slot)];
     const Timestamp t0 = monotonic_now();
     st.sync_ns = t0 - arrived;
     for (CameraRole role : kHeadsetRoles) {
@@ -248,7 +357,7 @@ struct LiveTracker::Impl {
       const FrameRef* f = held[r].find(set.items[r].id);
       if (f == nullptr) throw Error("LiveTracker: internal: a synchronized frame is no longer held");
       const Frame& fr = **f;
-      preprocess[r]->run({fr.data, fr.width, fr.height, fr.stride, fr.format}, encoder.input(role, *slot));
+      preprocess[r]->run({fr.data, fr.width, fr.height, fr.stride, fr.format}, encoder.input(role, slot));
       st.frame_timestamps[r] = fr.device_ns;
       st.frame_sequence[r] = fr.sequence;
       st.skew_ns[r] = set.skew_ns[r];
@@ -256,12 +365,13 @@ struct LiveTracker::Impl {
     }
     st.timestamp = set.timestamp;
     st.preprocess_ns = monotonic_now() - t0;
-    ready_slots.push(*slot);
+    ready_slots.push(slot);
   }
 
-  /// Inference thread: the regressor on an encoded slot (its encoder run took `encode_ns`), the result
-  /// to everyone.
-  void deliver(int slot, Timestamp encode_ns) {
+  /// Pipeline thread: the regressor on an encoded slot, the result to everyone; the slot is idle after.
+  void deliver(const Encoded& e) {
+    const int slot = e.slot;
+    const Timestamp encode_ns = e.encode_ns;
     LiveResult& out = work;
     const Staged& st = staged[static_cast<std::size_t>(slot)];
     const Timestamp t2 = monotonic_now();
@@ -276,7 +386,7 @@ struct LiveTracker::Impl {
     const int ny = encoder.y_dim();
     std::copy(encoder.mu(slot), encoder.mu(slot) + ny, out.y.begin());
     std::copy(encoder.log_sigma(slot), encoder.log_sigma(slot) + ny, out.log_sigma.begin());
-    free_slots.push(slot);  // its outputs are copied: the pipeline thread may fill it again
+    idle_slots[static_cast<std::size_t>(idle_count++)] = slot;  // its outputs are copied: it may be staged into
     regressor.apply(out.y.data(), out.z.data());
     const Timestamp t3 = monotonic_now();
     float var = 0;  // Σ σ², σ² = exp(2 log σ), in float: a mean of 256 needs no more
@@ -327,11 +437,13 @@ void LiveTracker::start() {
   // took 30 ms where the next took 0.2): they are made on the inference thread itself, and the source
   // starts only once they are done, not on the first camera frames. (The thread owns the promise: it
   // may still be inside set_value() when this function has returned.)
+  d.placement = place_threads(d.options);
   std::promise<void> promise;
   std::future<void> warmed = promise.get_future();
   d.inference = std::thread([&d, warm = std::move(promise)]() mutable {
     detail::name_this_thread("hmdtrack-infer");
     try {
+      if (d.placement.inference != kAnyCpu) detail::run_this_thread_on({d.placement.inference});
       for (int i = 0; i < 3 * Impl::kSlots; ++i) d.encoder.run(i % Impl::kSlots);
       warm.set_value();
     } catch (...) {
@@ -346,23 +458,31 @@ void LiveTracker::start() {
     d.inference.join();
     throw;
   }
-  for (int slot = 0; slot < Impl::kSlots; ++slot) d.free_slots.push(slot);
+  for (int slot = 0; slot < Impl::kSlots; ++slot) d.idle_slots[static_cast<std::size_t>(slot)] = slot;
+  d.idle_count = Impl::kSlots;
+  // The pipeline thread and the source's threads inherit the CPUs left to them from this thread.
+  RunThisThreadOn rest(d.placement.rest);
   d.pipeline = std::thread([&d] {
     detail::name_this_thread("hmdtrack-sync");
     d.run();
   });
-  d.source->start([&d](FrameRef frame) { d.capture.push(std::move(frame)); });
+  d.source->start([&d](FrameRef frame) {
+    d.capture.push(std::move(frame));
+    d.bell.ring();
+  });
 }
 
 void LiveTracker::stop() {
   Impl& d = *impl_;
   // Phase one: nothing produces or consumes any more ...
-  d.capture.close();     // a source blocked on a full queue returns
-  d.free_slots.close();  // a pipeline thread waiting for an input slot returns
+  d.capture.close();  // a source blocked on a full queue returns, the pipeline thread ends its staging
+  d.bell.ring();
   d.source->stop();
+  // The pipeline thread delivers what is still in the encoder (a slot it waits for comes back after
+  // at most one encoder run) and closes the staged-set queue; the inference thread ends after it.
   if (d.pipeline.joinable()) d.pipeline.join();
   d.ready_slots.close();  // (the pipeline thread closes it when it ends; here also when it never ran)
-  if (d.inference.joinable()) d.inference.join();  // after the sets already staged
+  if (d.inference.joinable()) d.inference.join();
   d.results.close();
   // Every frame goes back to its source now (a pool, the driver, a lender), not when the tracker dies.
   for (auto& h : d.held) h.release_before(std::nullopt);
@@ -408,6 +528,8 @@ LiveStats LiveTracker::stats() const {
   s.source = d.source->stats();
   return s;
 }
+
+int LiveTracker::inference_cpu() const { return impl_->placement.inference; }
 
 const ModelManifest& LiveTracker::manifest() const { return impl_->package.manifest(); }
 FrameSource& LiveTracker::source() { return *impl_->source; }
