@@ -21,7 +21,7 @@ APT_RUNTIME := cmake ninja-build g++ make pkg-config libssl-dev libyaml-cpp-dev 
 APT_MODELS  := python3-torch libopenblas0
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-SOURCES := $(shell find sdk bindings models/hmdtrack_models calibration/hmdtrack_calibration cmake -type f \( -name '*.cpp' -o -name '*.hpp' -o -name '*.py' -o -name 'CMakeLists.txt' -o -name '*.cmake' \) 2>/dev/null) CMakeLists.txt pyproject.toml
+SOURCES := $(shell find sdk bindings models/hmdtrack_models calibration/hmdtrack_calibration cmake -type f \( -name '*.cpp' -o -name '*.hpp' -o -name '*.py' -o -name 'CMakeLists.txt' -o -name '*.cmake' \) 2>/dev/null) CMakeLists.txt pyproject.toml bindings/python/stub_patterns.txt
 
 .PHONY: help setup setup-runtime demo demo-calibration test test-cpp test-python test-asan test-tsan lint clean
 

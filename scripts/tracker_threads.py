@@ -3,8 +3,9 @@
 """Where the live tracker's time goes (docs/performance.md).
 
 Deterministic replay: CPU time and context switches per headset frame of each of the tracker's
-threads (hmdtrack-replay, -sync, -infer, from /proc/self/task/*/stat and status) over a window. Real-time replay (--realtime): per second,
-the frames dropped and delivered late, and the slowest results' stage timings. --pin: the overhead
+threads (hmdtrack-replay, -sync, -infer, from /proc/self/task/*/stat and status) over a window.
+Real-time replay (--realtime): per second, the frames dropped and delivered late, and the slowest
+results' stage timings. --pin: the overhead
 as hmdtrack bench measures it, in alternate rounds with the inference thread placed by the OS
 (inference_cpu=-1) and pinned alone on a CPU (the default), with the encoder's time in the pipeline
 against bare ONNX Runtime's.

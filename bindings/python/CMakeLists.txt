@@ -13,6 +13,7 @@ install(TARGETS _core LIBRARY DESTINATION hmdtrack)
 nanobind_add_stub(_core_stub
   MODULE _core
   OUTPUT _core.pyi
+  PATTERN_FILE ${CMAKE_CURRENT_SOURCE_DIR}/stub_patterns.txt
   PYTHON_PATH $<TARGET_FILE_DIR:_core>
   DEPENDS _core)
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/_core.pyi DESTINATION hmdtrack)

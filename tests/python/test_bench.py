@@ -43,5 +43,6 @@ def test_bench_prints_one_json_object(real_recording, default_model):
         assert key in report, key
     assert report["fps_deterministic"] > 0 and report["latency_ms_p99"] >= report["latency_ms_p50"] > 0
     assert report["pipeline_encode_ms_mean"] > 0 and len(report["overhead_ratio_rounds"]) == OVERHEAD_ROUNDS
+    assert len(report["speedup_vs_python_peer_rounds"]) == OVERHEAD_ROUNDS
     cpus = sorted(os.sched_getaffinity(0))  # the small model runs on one thread fewer than the CPUs, at least one
     assert report["inference_cpu"] == (cpus[-1] if report["intra_op_threads"] == 1 and len(cpus) > 1 else None)

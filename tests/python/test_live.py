@@ -207,3 +207,22 @@ def test_a_callbacks_exception_reaches_the_caller(real_recording, default_model)
         dispatcher.join(30.0)
     live.stop()  # the tracker stops cleanly although nobody took its results
     assert calls == [0] and not dispatcher.running
+
+
+def test_the_type_stubs_declare_what_python_adds_to_the_tracker():
+    # on_result is added to the C++ class in Python (hmdtrack/__init__.py); the generated stubs carry it
+    # through bindings/python/stub_patterns.txt, with the implementation's parameters.
+    import ast
+    import inspect
+    from pathlib import Path
+
+    from hmdtrack import dispatch
+
+    stub = ast.parse((Path(hmdtrack.__file__).parent / "_core.pyi").read_text())
+    tracker = next(n for n in stub.body if isinstance(n, ast.ClassDef) and n.name == "LiveTracker")
+    methods = {n.name: n for n in tracker.body if isinstance(n, ast.FunctionDef)}
+    assert {"stop", "on_result", "start", "next"} <= set(methods)
+    declared = [a.arg for a in methods["on_result"].args.args]
+    assert declared == list(inspect.signature(dispatch.on_result).parameters)
+    assert ast.unparse(methods["on_result"].returns) == "ResultDispatcher"
+    assert any(isinstance(n, ast.ImportFrom) and n.module == "hmdtrack.dispatch" for n in stub.body)

@@ -10,6 +10,7 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -116,9 +117,10 @@ def _realtime(recording: str, model: str, threads: int, int8: bool, seconds: flo
             "latency_ms_p99": float(np.percentile(lat, 99))}
 
 
-def _python_peer(recording: str, model: str, threads: int, seconds: float) -> float:
+def _python_peer(recording: str, model: str, threads: int) -> Callable[[float], float]:
     """A Babble-style pure-Python pipeline on the same frames and model: OpenCV crop and resize,
-    onnxruntime-python with the same thread count, numpy z = A y + b. Headset frames per second."""
+    onnxruntime-python with the same thread count, numpy z = A y + b. Returns a function that runs
+    it for a window of `seconds` and gives its headset frames per second."""
     import cv2
     import onnxruntime as ort
 
@@ -150,11 +152,15 @@ def _python_peer(recording: str, model: str, threads: int, seconds: float) -> fl
 
     for frames in images[:10]:
         step(frames)
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        step(images[n % len(images)])
-        n += 1
-    return n / (time.perf_counter() - t0)
+
+    def window(seconds: float) -> float:
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds or n < 10:
+            step(images[n % len(images)])
+            n += 1
+        return n / (time.perf_counter() - t0)
+
+    return window
 
 
 OVERHEAD_ROUNDS = 16  # bare ORT and the pipeline alternate: each ratio compares two adjacent windows
@@ -166,13 +172,15 @@ def _block(recording: str, model: str, threads: int, int8: bool, seconds: float,
     bare ORT mean) with the two measured one right after the other in each round, bare ORT on the CPU
     the pipeline ran its encoder on: on a shared machine
     bare ORT's own speed moves between seconds by as much as the whole overhead, so figures taken far
-    apart do not compare. The same-window ratio divides the pipeline's time per frame by its own
+    apart do not compare. The speedup over the Python peer is paired the same way, its window right
+    after bare ORT's. The same-window ratio divides the pipeline's time per frame by its own
     encoder runs' mean over the same window: what the pipeline adds beyond the encoder, immune to
     that drift (but blind to the encoder running slower inside the pipeline than bare, which the
     in-pipeline encoder time against bare ORT's shows)."""
     package = ModelPackage.load(model)
+    peer_window = _python_peer(recording, model, threads) if peer else None
     ort_ms: list[float] = []
-    rates, ratios, same_window, encode_ms = [], [], [], []
+    rates, ratios, same_window, encode_ms, peer_fps, speedups = [], [], [], [], [], []
     for _ in range(OVERHEAD_ROUNDS):
         rate, encode, pinned = _deterministic(recording, model, threads, int8, seconds / OVERHEAD_ROUNDS, cpu)
         window = _ort_only(package, threads, int8, seconds / OVERHEAD_ROUNDS, pinned)
@@ -181,6 +189,9 @@ def _block(recording: str, model: str, threads: int, int8: bool, seconds: float,
         encode_ms.append(encode)
         ratios.append((1000.0 / rate) / float(np.mean(window)))
         same_window.append((1000.0 / rate) / encode)
+        if peer_window is not None:
+            peer_fps.append(peer_window(seconds / OVERHEAD_ROUNDS))
+            speedups.append(rate / peer_fps[-1])
     gflop = encoder_gflop(str(package.encoder_path()))  # the float graph: the int8 one does the same work
     p50 = float(np.percentile(ort_ms, 50))
     fps = float(np.median(rates))
@@ -192,10 +203,10 @@ def _block(recording: str, model: str, threads: int, int8: bool, seconds: float,
            "pipeline_encode_ms_mean": float(np.median(encode_ms)),
            "gflop_per_frame": gflop, "achieved_gflops": gflop / (p50 / 1e3)}
     out.update(_realtime(recording, model, threads, int8, seconds, speed, cpu))
-    if peer:
-        peer_fps = _python_peer(recording, model, threads, seconds)
-        out["python_peer_fps"] = peer_fps
-        out["speedup_vs_python_peer"] = fps / peer_fps
+    if peer_window is not None:
+        out["python_peer_fps"] = float(np.median(peer_fps))
+        out["speedup_vs_python_peer"] = float(np.median(speedups))
+        out["speedup_vs_python_peer_rounds"] = speedups
     return out
 
 
