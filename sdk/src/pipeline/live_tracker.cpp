@@ -346,7 +346,7 @@ struct LiveTracker::Impl {
     sync_stats = sync.stats();
   }
 
-  /// Pipeline thread: preprocesses a synchronized set into a free input slot and hands it on.
+  /// Pipeline thread: preprocesses a synchronized set into an idle input slot and hands it on.
   void process(const SyncedSet& set, Timestamp arrived) {
     const int slot = acquire_slot();
     Staged& st = staged[static_cast<std::size_t>(slot)];
