@@ -50,6 +50,8 @@ class TrainConfig:
     threads: int = 0
     lambda_a: float = LAMBDA_A  # eq. 9's λ_A (λ_H = 1 and λ_Y = 0.1 as the paper's)
     highpass_sigma: float = 0.0  # HeadsetEncoder.log_highpass's blur in input pixels (0: none)
+    augment_gain: float = 0.15  # augmentation: intensity (log-contrast, high-passed) gain in 1 ± this
+    augment_blur: float = 0.0  # augmentation: a Gaussian blur of σ ~ U(0, this) input pixels per image
 
     def inputs(self) -> list[dict]:
         return [{"role": r, "name": r, "width": self.input_size, "height": self.input_size, **NORMALIZATION}
@@ -130,7 +132,7 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
             g = torch.Generator().manual_seed(config.seed * 1_000_003 + step * world + rank)
             batch = _batch(data, syn_idx, real_idx, config, g)
             H = {r: torch.from_numpy(batch["inputs"][r]).to(device) for r in ROLES}
-            H = _seen(model.encoder, H, g, config.augment)
+            H = _seen(model.encoder, H, g, config)
             z = torch.from_numpy(batch["z"]).to(device)
             R = torch.from_numpy(batch["real"].astype(np.float32)).to(device)
             optimizer.zero_grad()
@@ -183,7 +185,7 @@ def _measure_statistics(model: TrackingVAE, data: FrameSet, syn_idx, real_idx, c
     def statistics(role, x):
         with torch.no_grad():
             return pixel_statistics(np.concatenate([
-                _seen(model.encoder, {role: torch.from_numpy(x[i:i + 1024])}, g_stats, config.augment)[role].numpy()
+                _seen(model.encoder, {role: torch.from_numpy(x[i:i + 1024])}, g_stats, config)[role].numpy()
                 for i in range(0, len(x), 1024)]))
 
     for role in ROLES:
@@ -193,13 +195,14 @@ def _measure_statistics(model: TrackingVAE, data: FrameSet, syn_idx, real_idx, c
             role, "real", *(statistics(role, data.inputs[role][real_idx]) if len(real_idx) else synthetic))
 
 
-def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, augmented: bool) -> dict:
+def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainConfig) -> dict:
     """Images as the encoder's standardization takes them in training: log high-passed (when the
     encoder does that), then augmented — after the high-pass, so that the moved image's border is no
     edge and the gain acts on the log-contrast, which a gain on the intensity would not change."""
     H = {r: encoder.log_highpass(x, r) for r, x in H.items()}
-    if augmented:
-        H = {r: augment(x, g, highpassed=encoder.highpass_sigma > 0) for r, x in H.items()}
+    if config.augment:
+        H = {r: augment(x, g, highpassed=encoder.highpass_sigma > 0, max_gain=config.augment_gain,
+                        max_blur=config.augment_blur) for r, x in H.items()}
     return H
 
 

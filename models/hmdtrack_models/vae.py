@@ -161,13 +161,16 @@ def loss_eq9(H: dict[str, torch.Tensor], out: dict, z: torch.Tensor, synthetic: 
 
 def augment(x: torch.Tensor, generator: torch.Generator, *, mean: float = 0.5, std: float = 0.5,
             max_shift: float = 0.05, max_scale: float = 0.1, max_rotation_deg: float = 10.0,
-            max_gain: float = 0.15, highpassed: bool = False) -> torch.Tensor:
+            max_gain: float = 0.15, highpassed: bool = False, max_blur: float = 0.0) -> torch.Tensor:
     """The paper's augmentation: "a random translation, scaling, and rotation crop on the images" and a
     random scaling of "the intensity values". x: [N, 1, H, W] normalized as x = (p − mean) / std; each
     image gets its own affine map (shift as a fraction of the side) and gain on p; outside the image,
     p = 0. `highpassed`: x is log high-passed (HeadsetEncoder.log_highpass), where a gain on p is
     nothing (the high-pass takes it out): the gain scales x itself — the log-contrast, which differs
-    between the IR and the visible albedo — and outside the image x = 0, no edge."""
+    between the IR and the visible albedo — and outside the image x = 0, no edge. `max_blur` > 0: then
+    a Gaussian blur of σ drawn uniformly in [0, max_blur] input pixels per image (how sharp a camera
+    sees skin varies: IR light scatters under it, a near-field lens defocuses as the headset moves;
+    models/README.md); the random draws are the same as without it up to there."""
     n = x.shape[0]
     u = lambda: 2 * torch.rand(n, generator=generator) - 1  # noqa: E731  uniform in [-1, 1]
     angle = torch.deg2rad(max_rotation_deg * u())
@@ -178,8 +181,25 @@ def augment(x: torch.Tensor, generator: torch.Generator, *, mean: float = 0.5, s
     grid = F.affine_grid(theta, list(x.shape), align_corners=False)
     gain = (1 + max_gain * u()).to(x.dtype).view(-1, 1, 1, 1)
     if highpassed:
-        return gain * F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+        out = gain * F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+        return random_blur(out, max_blur, generator) if max_blur > 0 else out
     background = -mean / std  # p = 0 outside the image
     warped = F.grid_sample(x - background, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+    if max_blur > 0:
+        warped = random_blur(warped, max_blur, generator)  # p = 0 beyond the border: no new edge
     warped = warped + background
     return (gain * (warped * std + mean) - mean) / std
+
+
+def random_blur(x: torch.Tensor, max_sigma: float, generator: torch.Generator) -> torch.Tensor:
+    """Each image of x [N, 1, H, W] blurred by a Gaussian of its own σ ~ U(0, max_sigma) pixels
+    (radius ⌈3 max_sigma⌉, zeros beyond the border; σ → 0 leaves the image as it is)."""
+    n = x.shape[0]
+    sigma = (max_sigma * torch.rand(n, generator=generator)).clamp_min(1e-3).to(x.dtype)
+    r = max(1, math.ceil(3 * max_sigma))
+    t = torch.arange(-r, r + 1, dtype=x.dtype)
+    taps = torch.exp(-0.5 * (t[None, :] / sigma[:, None]) ** 2)
+    taps = taps / taps.sum(1, keepdim=True)  # [N, 2r + 1], one separable kernel per image
+    rows = F.conv2d(x.reshape(1, n, *x.shape[2:]), taps.view(n, 1, 1, -1), padding=(0, r), groups=n)
+    both = F.conv2d(rows, taps.view(n, 1, -1, 1), padding=(r, 0), groups=n)
+    return both.reshape(x.shape)

@@ -233,3 +233,26 @@ def test_lambda_a_weighs_the_a_term(tmp_path, real_recording, synthetic_recordin
             for row in csv.DictReader(f):
                 H, A, KL = (float(row[k]) for k in ("H", "A", "KL"))
                 assert float(row["loss"]) == pytest.approx(H + lam * A + 0.1 * KL, rel=1e-4)
+
+
+def test_augmentation_gain_and_blur_are_set_by_the_command_line_and_change_what_training_sees(
+        tmp_path, real_recording, synthetic_recording):
+    import json
+    import subprocess
+    import sys
+
+    runs = {}
+    for name, kw in (("plain", {}), ("blur", {"augment_blur": 1.0, "augment_gain": 0.4}),
+                     ("blur_again", {"augment_blur": 1.0, "augment_gain": 0.4})):
+        train(config(tmp_path, real_recording, synthetic_recording, name, steps=2, **kw), progress=False)
+        runs[name] = losses(tmp_path / name)
+    assert runs["blur"] == runs["blur_again"]  # deterministic for a seed
+    assert runs["blur"] != runs["plain"]  # other images seen
+    p = subprocess.run([sys.executable, "-m", "hmdtrack", "train", "--real", str(real_recording), "--synthetic",
+                        str(synthetic_recording), "--out", str(tmp_path / "cli"), "--steps", "1", "--batch", "2",
+                        "--input-size", "32", "--base-width", "4", "--decoder-width", "8", "--threads", "1",
+                        "--augment-blur", "0.5", "--augment-gain", "0.3", "--quiet"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    saved = json.loads((tmp_path / "cli" / "config.json").read_text())
+    assert saved["augment_blur"] == 0.5 and saved["augment_gain"] == 0.3

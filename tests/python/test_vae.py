@@ -9,7 +9,14 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from hmdtrack_models.encoder import ROLES, HeadsetEncoder, pixel_statistics  # noqa: E402
-from hmdtrack_models.vae import HeadsetDecoder, TrackingVAE, augment, decoder_channels, loss_eq9  # noqa: E402
+from hmdtrack_models.vae import (  # noqa: E402
+    HeadsetDecoder,
+    TrackingVAE,
+    augment,
+    decoder_channels,
+    loss_eq9,
+    random_blur,
+)
 
 SMALL = {"mouth": (32, 48), "eye_left": (32, 32), "eye_right": (32, 32)}
 
@@ -126,6 +133,33 @@ def test_augmentation():
     torch.testing.assert_close(scaled / 0.3, ratio, atol=1e-5, rtol=0)  # the same draws: the same gains
     shifted = augment(hp, torch.Generator().manual_seed(3), max_shift=0.3, max_gain=0, highpassed=True)
     assert float(shifted.min()) >= 0 and float(shifted.min()) < 0.05  # zero where the map left the image
+
+
+def test_random_blur_matches_opencv_per_image_and_is_drawn_after_the_other_augmentations():
+    cv2 = pytest.importorskip("cv2")
+    g = torch.Generator().manual_seed(5)
+    x = torch.rand(3, 1, 20, 24, generator=g) * 2 - 1
+    sigmas = 1.5 * torch.rand(3, generator=torch.Generator().manual_seed(6))
+    out = random_blur(x, 1.5, torch.Generator().manual_seed(6))
+    r = 5  # ⌈3 · 1.5⌉
+    for k in range(3):  # OpenCV's Gaussian of the same σ and size, zeros beyond the border
+        ref = cv2.GaussianBlur(x[k, 0].numpy(), (2 * r + 1, 2 * r + 1), float(sigmas[k]),
+                               borderType=cv2.BORDER_CONSTANT)
+        np.testing.assert_allclose(out[k, 0].numpy(), ref, atol=1e-5)
+    # In augment() the blur's σ are drawn after the five geometric and gain draws; off, nothing changes.
+    hp = torch.rand(4, 1, 16, 16, generator=g)
+    still = dict(max_shift=0, max_scale=0, max_rotation_deg=0, max_gain=0, highpassed=True)
+    got = augment(hp, torch.Generator().manual_seed(7), max_blur=1.0, **still)
+    g2 = torch.Generator().manual_seed(7)
+    for _ in range(5):
+        torch.rand(4, generator=g2)
+    torch.testing.assert_close(got, random_blur(hp, 1.0, g2), atol=1e-5, rtol=0)
+    torch.testing.assert_close(augment(hp, torch.Generator().manual_seed(7), **still), hp, atol=1e-5, rtol=0)
+    # Not high-passed: p = 0 beyond the border, so a flat image darkens only at its edges.
+    flat = torch.full((1, 1, 16, 16), 0.4)
+    blurred = augment(flat, torch.Generator().manual_seed(8), max_blur=1.0, **{**still, "highpassed": False})
+    torch.testing.assert_close(blurred[..., 6:10, 6:10], flat[..., 6:10, 6:10], atol=1e-5, rtol=0)
+    assert float(blurred[0, 0, 0, 0]) < 0.4
 
 
 def test_pixel_standardization_per_modality():

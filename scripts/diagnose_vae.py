@@ -1,0 +1,86 @@
+#!/usr/bin/env python3
+# SPDX-License-Identifier: Apache-2.0
+"""Where a trained checkpoint loses z on real frames (models/README.md, "Where training stands").
+
+On a real recording and its synthetic twin (the same seed, identity and expressions rendered in the
+other modality — a diagnosis the simulator allows, never training data), in PyTorch:
+- r2 of each, through the checkpoint's own A;
+- the paired correlation of mu_y: per dimension, between the synthetic frame and the real frame of the
+  same instant, averaged over the dimensions (1: the modalities are aligned);
+- r2 with each recording's mean code replaced by the training synthetic frames' mean (`--train-synthetic`):
+  what a per-session offset in mu_y costs;
+- the within-session oracle: a ridge regression mu_y → z fit on the first half of each recording and
+  scored on its second half: how much of z is linearly in mu_y at all, aligned or not.
+
+  hmdtrack simulate --out EVAL_SYN --domain synthetic --seed 3000 --identity 9 --frames 600 --fps 15 --size 128x128
+  .venv/bin/python scripts/diagnose_vae.py CHECKPOINT --real EVAL_REAL --synthetic EVAL_SYN [--train-synthetic S ...]
+"""
+
+import argparse
+import json
+
+import numpy as np
+import torch
+from hmdtrack_models.data import load_recordings
+from hmdtrack_models.encoder import ROLES
+from hmdtrack_models.evaluate import scores
+from hmdtrack_models.train import load_checkpoint
+
+RIDGE = 10.0  # the oracle's penalty: 300 frames against 257 unknowns per z dimension need one
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("checkpoint")
+    ap.add_argument("--real", required=True)
+    ap.add_argument("--synthetic", required=True, help="the real recording's synthetic twin")
+    ap.add_argument("--train-synthetic", nargs="*", default=[], help="training synthetic recordings (for the mean)")
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    model, config, step = load_checkpoint(args.checkpoint)
+
+    def encode(path: str, real: bool):
+        frames = load_recordings([path], config.inputs())
+        with torch.no_grad():
+            mu, _ = model.encoder(*(torch.from_numpy(frames.inputs[r]) for r in ROLES),
+                                  R=torch.full((len(frames),), float(real)))
+        return frames, mu.double().numpy()
+
+    def r2(z: np.ndarray, y: np.ndarray) -> float:
+        with torch.no_grad():
+            zp = model.regress(torch.from_numpy(y).float()).double().numpy()
+        return round(scores(z, zp)["r2"], 4)
+
+    out = {"checkpoint": args.checkpoint, "step": step}
+    codes = {}
+    train_mean = None
+    if args.train_synthetic:
+        train_mean = np.concatenate([encode(p, False)[1] for p in args.train_synthetic]).mean(axis=0)
+    for name, path, real in (("real", args.real, True), ("synthetic", args.synthetic, False)):
+        frames, y = encode(path, real)
+        ok = np.isfinite(frames.z).all(axis=1)
+        z, y, t = frames.z[ok].astype(np.float64), y[ok], frames.timestamps[ok]
+        codes[name] = (t, y)
+        out[f"{name}_r2"] = r2(z, y)
+        if train_mean is not None:
+            out[f"{name}_r2_centered"] = r2(z, y - y.mean(axis=0) + train_mean)
+        half = len(y) // 2
+        X = np.hstack([y, np.ones((len(y), 1))])
+        W = np.linalg.solve(X[:half].T @ X[:half] + RIDGE * np.eye(X.shape[1]), X[:half].T @ z[:half])
+        out[f"{name}_oracle_r2"] = round(scores(z[half:], X[half:] @ W)["r2"], 4)
+    # Pair each synthetic frame with the real frame nearest in time (within 4 ms).
+    (ts, ys), (tr, yr) = codes["synthetic"], codes["real"]
+    j = np.clip(np.searchsorted(tr, ts), 1, len(tr) - 1)
+    j = np.where(np.abs(tr[j - 1] - ts) < np.abs(tr[j] - ts), j - 1, j)
+    keep = np.abs(tr[j] - ts) < 4_000_000
+    a, b = ys[keep], yr[j[keep]]
+    live = (a.std(axis=0) > 1e-6) & (b.std(axis=0) > 1e-6)
+    corr = [np.corrcoef(a[:, d], b[:, d])[0, 1] for d in np.nonzero(live)[0]]
+    out["paired_frames"] = int(keep.sum())
+    out["paired_correlation"] = round(float(np.mean(corr)), 3) if corr else None
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
