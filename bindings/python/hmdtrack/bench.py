@@ -170,13 +170,12 @@ def _block(recording: str, model: str, threads: int, int8: bool, seconds: float,
            peer: bool, cpu: int | None) -> dict:
     """One model's figures. The overhead ratio is the median over rounds of (pipeline time per frame /
     bare ORT mean) with the two measured one right after the other in each round, bare ORT on the CPU
-    the pipeline ran its encoder on: on a shared machine
-    bare ORT's own speed moves between seconds by as much as the whole overhead, so figures taken far
-    apart do not compare. The speedup over the Python peer is paired the same way, its window right
-    after bare ORT's. The same-window ratio divides the pipeline's time per frame by its own
-    encoder runs' mean over the same window: what the pipeline adds beyond the encoder, immune to
-    that drift (but blind to the encoder running slower inside the pipeline than bare, which the
-    in-pipeline encoder time against bare ORT's shows)."""
+    the pipeline ran its encoder on: on a shared machine bare ORT's own speed moves between seconds by
+    as much as the whole overhead, so figures taken far apart do not compare. The speedup over the
+    Python peer is paired the same way, its window right after bare ORT's. The same-window ratio
+    divides the pipeline's time per frame by its own encoder runs' mean over the same window: what the
+    pipeline adds beyond the encoder, immune to that drift (but blind to the encoder running slower
+    inside the pipeline than bare, which the in-pipeline encoder time against bare ORT's shows)."""
     package = ModelPackage.load(model)
     peer_window = _python_peer(recording, model, threads) if peer else None
     ort_ms: list[float] = []
