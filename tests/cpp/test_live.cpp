@@ -226,8 +226,12 @@ TEST(LiveTracker, DeterministicReplayGivesTheReplayTrackersResults) {
   live.start();
   std::vector<LiveResult> got;
   LiveResult r;
-  while (!live.finished() || live.next(r, 0ns)) {
-    if (live.next(r, 50ms)) got.push_back(r);
+  while (true) {  // (a result may come between a next() that timed out and finished(): look once more)
+    if (live.next(r, 50ms) || (live.finished() && live.next(r, 0ns))) {
+      got.push_back(r);
+    } else if (live.finished()) {
+      break;
+    }
   }
   live.stop();
   ASSERT_EQ(got.size(), expected.size());

@@ -80,9 +80,11 @@ def _run(args: argparse.Namespace) -> int:
     try:
         while True:
             result = tracker.next(1.0)
-            if result is None:
-                if tracker.finished:
+            if result is None and tracker.finished:
+                result = tracker.next(0.0)  # a last result may have come between the two calls
+                if result is None:
                     break
+            if result is None:
                 continue
             count += 1
             latencies.append(result.latency_ns / 1e6)

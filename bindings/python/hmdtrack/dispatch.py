@@ -34,9 +34,11 @@ class ResultDispatcher:
         try:
             while not self._stopping.is_set():
                 result = self._tracker.next(self._poll_s)
-                if result is None:
-                    if self._tracker.finished:
+                if result is None and self._tracker.finished:
+                    result = self._tracker.next(0.0)  # a last result may have come between the two calls
+                    if result is None:
                         return
+                if result is None:
                     continue
                 self._callback(result)
                 self.delivered += 1

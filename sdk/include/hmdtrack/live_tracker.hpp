@@ -153,7 +153,9 @@ class LiveTracker {
   void stop();
   /// The source has finished and every frame has gone through (results may still wait in next()).
   bool finished() const;
-  /// The next result in order; false after `timeout`, or when finished and none is left.
+  /// The next result in order; false after `timeout`, or when finished and none is left. A poller
+  /// that stops on finished() calls next() once more after seeing it: a last result may have come
+  /// between a next() that timed out and finished().
   bool next(LiveResult& out, std::chrono::nanoseconds timeout);
   /// The newest result so far; false before the first.
   bool latest(LiveResult& out) const;
