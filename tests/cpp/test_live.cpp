@@ -226,10 +226,11 @@ TEST(LiveTracker, DeterministicReplayGivesTheReplayTrackersResults) {
   live.start();
   std::vector<LiveResult> got;
   LiveResult r;
-  while (true) {  // (a result may come between a next() that timed out and finished(): look once more)
-    if (live.next(r, 50ms) || (live.finished() && live.next(r, 0ns))) {
+  while (true) {  // finished() read once a turn: a result may come between a next() that timed out and it
+    const bool done = live.finished();
+    if (live.next(r, done ? 0ns : 50ms)) {
       got.push_back(r);
-    } else if (live.finished()) {
+    } else if (done) {
       break;
     }
   }
@@ -479,9 +480,10 @@ TEST(LiveTracker, PinsTheInferenceThreadAloneOnTheLastCpuAndDeliversOnThePipelin
   options.capture_policy = DropPolicy::block;
   ReplayOptions replay;
   replay.loop = true;
-  LiveTracker live(std::make_unique<ReplaySource>(kRecording, replay), kModel, options);
-  std::promise<std::pair<std::string, std::vector<int>>> seen;
+  std::promise<std::pair<std::string, std::vector<int>>> seen;  // before the tracker: it outlives the callback
   std::atomic<bool> once{false};
+  auto callback = seen.get_future();
+  LiveTracker live(std::make_unique<ReplaySource>(kRecording, replay), kModel, options);
   live.on_result([&](const LiveResult&) {
     if (once.exchange(true)) return;
     char name[16] = {};
@@ -492,7 +494,6 @@ TEST(LiveTracker, PinsTheInferenceThreadAloneOnTheLastCpuAndDeliversOnThePipelin
   const std::vector<int> rest(cpus.begin(), cpus.end() - 1);
   EXPECT_EQ(live.inference_cpu(), cpus.back());
   EXPECT_EQ(this_threads_cpus(), cpus) << "start() gives the caller back its own CPUs";
-  auto callback = seen.get_future();
   ASSERT_EQ(callback.wait_for(10s), std::future_status::ready);  // every thread has named itself by then
   const auto [name, callback_cpus] = callback.get();
   auto threads = cpus_by_thread_name();

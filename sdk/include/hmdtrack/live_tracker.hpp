@@ -110,8 +110,10 @@ inline constexpr int kAnyCpu = -1;
 struct LiveTrackerOptions {
   EncoderOptions encoder;
   /// The CPU the inference thread runs on, alone among the tracker's threads: the pipeline thread
-  /// and the source's threads run on the other CPUs the starting thread may use (Linux; elsewhere
-  /// nothing is pinned). A core of its own keeps ONNX Runtime's working set in that core's caches:
+  /// and the threads the source starts in start() run on the other CPUs the starting thread may use
+  /// (Linux; elsewhere nothing is pinned). Threads of the caller's — a camera HAL pushing frames, a
+  /// Python callback's dispatcher — keep their own; with kAutoCpu every tracker of a process picks
+  /// the same, last CPU. A core of its own keeps ONNX Runtime's working set in that core's caches:
   /// left to the OS, the tracker's other threads visit it and the encoder ran 10-20 % slower
   /// (docs/performance.md). kAutoCpu, kAnyCpu, or a CPU number (start() refuses one the starting
   /// thread may not use). ONNX Runtime's own intra-op threads, if more than one, are not pinned.

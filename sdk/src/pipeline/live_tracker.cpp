@@ -432,7 +432,8 @@ void LiveTracker::add_sink(std::shared_ptr<ResultSink> sink) { impl_->sinks.push
 
 void LiveTracker::start() {
   Impl& d = *impl_;
-  if (d.pipeline.joinable()) throw Error("LiveTracker: already started");
+  // (either thread: a start() that failed after the inference thread began leaves it for stop())
+  if (d.pipeline.joinable() || d.inference.joinable()) throw Error("LiveTracker: already started");
   // ONNX Runtime's first runs allocate and plan, some of it per thread (a first run on a new thread
   // took 30 ms where the next took 0.2): they are made on the inference thread itself, and the source
   // starts only once they are done, not on the first camera frames. (The thread owns the promise: it
