@@ -50,14 +50,14 @@ def switches() -> dict[str, tuple[int, int]]:
 def pin_compare(args) -> None:
     """As hmdtrack bench measures the overhead, for both placements: a deterministic window, then bare
     ONNX Runtime on the CPU the inference thread ran on (the OS's choice when unpinned)."""
-    package = hmdtrack.ModelPackage.load(args.model)
+    bare = bench.bare_encoder(hmdtrack.ModelPackage.load(args.model), args.threads, False)
     rows = {"none": [], "auto": []}
     for _ in range(8):
         for placement, cpu in (("none", -1), ("auto", None)):
             rate, encode_ms, pinned = bench._deterministic(args.recording, args.model, args.threads, False,
                                                            args.seconds / 16, cpu)
-            bare = float(np.mean(bench._ort_only(package, args.threads, False, args.seconds / 16, pinned)))
-            rows[placement].append((1000 / rate / bare, encode_ms / bare, 1000 / rate / encode_ms))
+            bare_ms = float(np.mean(bench._ort_only(bare, args.seconds / 16, pinned)))
+            rows[placement].append((1000 / rate / bare_ms, encode_ms / bare_ms, 1000 / rate / encode_ms))
     for placement, r in rows.items():
         ratio, encoder, same = np.median(np.array(r), axis=0)
         print(f"inference_cpu={placement:4s}  overhead {ratio:.3f}  encoder in the pipeline / bare {encoder:.3f}  "

@@ -65,14 +65,16 @@ LiveTrackerOptions base_options() {
   return options;
 }
 
-/// The bundled recording's headset cameras, as a push source declares them, and each one's first image.
-void bundled_cameras(std::vector<SourceCamera>& cams, std::array<Image, 3>& images) {
+/// A push source declaring the bundled recording's headset cameras, and each one's first image.
+std::unique_ptr<PushSource> bundled_push_source(std::array<Image, 3>& images) {
+  std::vector<SourceCamera> cams;
   RecordingReader rec(kRecording);
   for (CameraRole role : kHeadsetRoles) {
     const auto& c = rec.cameras()[rec.camera_for_role(role)];
     cams.push_back({role, c.width, c.height, c.format, c.rate_hz});
     rec.read_image(rec.camera_for_role(role), 0, images[static_cast<std::size_t>(role)]);
   }
+  return std::make_unique<PushSource>(cams);
 }
 
 }  // namespace
@@ -257,11 +259,10 @@ TEST(LiveTracker, DeterministicReplayGivesTheReplayTrackersResults) {
 }
 
 TEST(LiveTracker, PushedFramesAndNoAllocationPerFrame) {
-  std::vector<SourceCamera> cams;
   std::array<Image, 3> images;
-  bundled_cameras(cams, images);
-  auto source = std::make_unique<PushSource>(cams);
+  auto source = bundled_push_source(images);
   PushSource* push = source.get();
+  const std::vector<SourceCamera> cams = push->cameras();  // (here: a copy is an allocation)
   LiveTrackerOptions options = base_options();
   options.capture_policy = DropPolicy::block;
   // ONNX Runtime on the calling thread: its thread pool's own allocations vary with timing.
@@ -388,10 +389,8 @@ TEST(LiveTracker, ACallbacksErrorEndsTheRunAndReachesTheCaller) {
 }
 
 TEST(LiveTracker, PushedFramesWaitForAStalledPipelineInsteadOfRunningOutOfBuffers) {
-  std::vector<SourceCamera> cams;
   std::array<Image, 3> images;
-  bundled_cameras(cams, images);
-  auto source = std::make_unique<PushSource>(cams);
+  auto source = bundled_push_source(images);
   PushSource* push = source.get();
   LiveTrackerOptions options = base_options();
   options.capture_policy = DropPolicy::block;  // back-pressure: push() waits while the queue is full

@@ -50,25 +50,30 @@ def encoder_gflop(onnx_path: str) -> float:
     return flop / 1e9
 
 
-def _ort_only(package: ModelPackage, threads: int, int8: bool, seconds: float, cpu: int | None) -> list[float]:
-    """Bare ONNX Runtime: the core's encoder run back to back on bound input tensors, timed in C++
-    (no Python, copy or result between runs), on `cpu` when the pipeline's inference thread was pinned
-    to it (two CPUs of a shared machine need not be equally fast at a given moment): ms per run."""
-    if cpu is None:
-        return _bare_runs(package, threads, int8, seconds)
-    allowed = os.sched_getaffinity(0)
-    os.sched_setaffinity(0, {cpu})
-    try:
-        return _bare_runs(package, threads, int8, seconds)
-    finally:
-        os.sched_setaffinity(0, allowed)
-
-
-def _bare_runs(package: ModelPackage, threads: int, int8: bool, seconds: float) -> list[float]:
+def bare_encoder(package: ModelPackage, threads: int, int8: bool) -> Encoder:
+    """The core's encoder with random inputs bound, for `_ort_only`."""
     enc = Encoder(package, intra_op_threads=threads, int8=int8)
     shapes = {i["role"]: (i["height"], i["width"]) for i in package.inputs}
     x = {r: np.random.default_rng(0).random(shapes[r], dtype=np.float32) for r in ROLES}
     enc.run(x["mouth"], x["eye_left"], x["eye_right"])  # binds the inputs
+    return enc
+
+
+def _ort_only(enc: Encoder, seconds: float, cpu: int | None) -> list[float]:
+    """Bare ONNX Runtime: the core's encoder run back to back on bound input tensors, timed in C++
+    (no Python, copy or result between runs), on `cpu` when the pipeline's inference thread was pinned
+    to it (two CPUs of a shared machine need not be equally fast at a given moment): ms per run."""
+    if cpu is None:
+        return _bare_runs(enc, seconds)
+    allowed = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {cpu})
+    try:
+        return _bare_runs(enc, seconds)
+    finally:
+        os.sched_setaffinity(0, allowed)
+
+
+def _bare_runs(enc: Encoder, seconds: float) -> list[float]:
     enc.time_runs(5)
     times: list[float] = []
     end = time.perf_counter() + seconds
@@ -178,11 +183,12 @@ def _block(recording: str, model: str, threads: int, int8: bool, seconds: float,
     inside the pipeline than bare, which the in-pipeline encoder time against bare ORT's shows)."""
     package = ModelPackage.load(model)
     peer_window = _python_peer(recording, model, threads) if peer else None
+    bare = bare_encoder(package, threads, int8)
     ort_ms: list[float] = []
     rates, ratios, same_window, encode_ms, peer_fps, speedups = [], [], [], [], [], []
     for _ in range(OVERHEAD_ROUNDS):
         rate, encode, pinned = _deterministic(recording, model, threads, int8, seconds / OVERHEAD_ROUNDS, cpu)
-        window = _ort_only(package, threads, int8, seconds / OVERHEAD_ROUNDS, pinned)
+        window = _ort_only(bare, seconds / OVERHEAD_ROUNDS, pinned)
         ort_ms += window
         rates.append(rate)
         encode_ms.append(encode)

@@ -21,8 +21,8 @@ struct EncoderOptions {
   /// ONNX Runtime's intra-op threads spin between runs (fastest back-to-back runs) or sleep (they
   /// leave the cores to capture and everything else between camera frames: the live default).
   bool spin = true;
-  /// Sets of input and output tensors: with two, one can be written while the encoder runs on the
-  /// other (the live tracker's preprocessing overlaps inference so).
+  /// Sets of input and output tensors: with two, one can be written and read while the encoder runs
+  /// on the other (the live tracker's preprocessing and delivery overlap inference so).
   int slots = 1;
 };
 
