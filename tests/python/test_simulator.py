@@ -193,6 +193,17 @@ def test_trajectories_share_a_distribution_but_are_unpaired():
         assert np.abs(np.diff(a[:, k], 2)).max() < 0.2, name  # no jumps (a step of 1 would show as ~1)
 
 
+def test_low_frame_rates_sample_the_same_process():
+    # At 2 Hz the syllabic jaw band (3-7 Hz) lies above Nyquist: simulated at 2 Hz the jaw never moved.
+    low = expression.sample_trajectory(400, 2, np.random.default_rng(5))
+    fine = expression.sample_trajectory(399 * 45 + 1, 90, np.random.default_rng(5))
+    np.testing.assert_array_equal(low, fine[::45])
+    assert low[:, expression.INDEX["jaw_open"]].std() > 0.05
+    # A rate that does not divide 90 Hz is simulated at the next whole multiple above it (7 · 14 Hz).
+    odd = expression.sample_trajectory(50, 14, np.random.default_rng(6))
+    np.testing.assert_array_equal(odd, expression.sample_trajectory(49 * 7 + 1, 98, np.random.default_rng(6))[::7])
+
+
 def test_avatar_code_is_fixed_and_smooth():
     s = expression.sample_trajectory(500, 90, np.random.default_rng(3))
     z1, z2 = avatar.AvatarCode()(s), avatar.AvatarCode()(s)

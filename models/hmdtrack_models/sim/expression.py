@@ -130,8 +130,24 @@ def _saccades(rng, frames, fps):
             np.clip(pitch + drift * smooth_noise(rng, frames, fps, 0.5), -1, 1))
 
 
+# The process is simulated at this rate or finer and sampled at the recording's: its fastest parts
+# (syllables at 3-7 Hz, blinks of 120-200 ms, saccades of 30-60 ms) would otherwise be aliased away
+# at a low frame rate — at 2 Hz the jaw's syllabic band lies above Nyquist and the jaw never moved.
+PROCESS_RATE_HZ = 90.0
+
+
 def sample_trajectory(frames: int, fps: float, rng: np.random.Generator) -> np.ndarray:
-    """s_t for t = 0..frames-1 at `fps`: float64 [frames, len(NAMES)], each column within its range."""
+    """s_t for t = 0..frames-1 at `fps`: float64 [frames, len(NAMES)], each column within its range.
+    Below PROCESS_RATE_HZ the trajectory is simulated at a whole multiple of `fps` and subsampled, so
+    a recording at any rate samples the same continuous-time process (at or above it, bit-identical
+    to simulating at `fps`)."""
+    step = max(1, int(np.ceil(PROCESS_RATE_HZ / fps - 1e-9)))
+    if step == 1 or frames == 0:
+        return _simulate(frames, fps, rng)
+    return _simulate((frames - 1) * step + 1, fps * step, rng)[::step].copy()
+
+
+def _simulate(frames: int, fps: float, rng: np.random.Generator) -> np.ndarray:
     s = np.zeros((frames, len(NAMES)))
     talking, jaw = _speech(rng, frames, fps)
     s[:, INDEX["jaw_open"]] = jaw
