@@ -23,6 +23,7 @@ LEAKINESS = 0.2
 MODALITIES = ("synthetic", "real")  # the conditioning variable R of §5.1: 0 synthetic, 1 real
 PIXEL_STD_FLOOR = 0.1  # in normalized input units (≈ 13 DN of 255): a pixel that hardly varies is not amplified
 LOG_FLOOR = 0.02  # added to intensities in [0, 1] before the logarithm: dark pixels' noise is not amplified
+CONTRAST_FLOOR = 0.03  # log units: local contrast normalization does not amplify a region flatter than this
 
 
 def conv_output_side(side: int, kernel_size: int, layers: int = CONV_LAYERS) -> int:
@@ -115,11 +116,17 @@ class HeadsetEncoder(nn.Module):
     falloff, vignetting and exposure in the headset, the rig's distant lights — so the log turns them
     into smooth additive terms, which the high-pass takes out, leaving the edges the face's geometry
     makes (lids, iris, pupil, lips, teeth) in both. Fixed, like the standardization that follows it.
+
+    With ``contrast_sigma`` > 0 as well, the high-passed image h is then divided by its local RMS,
+    h / sqrt(G(h²) + 0.03²), G a Gaussian of ``contrast_sigma`` pixels (`local_contrast`): an edge's
+    strength is the albedo step or the shading across it, which the modalities disagree on (red lips
+    against skin under visible light, hardly any step under IR), where its place and shape — the
+    geometry — they share; normalized, a faint IR lip margin weighs as much as the rig's strong one.
     """
 
     def __init__(self, input_sizes: dict[str, tuple[int, int]] | None = None, base_width: int = 64,
                  latent_dim: int = 256, kernel_size: int = 4, highpass_sigma: float = 0.0,
-                 input_normalization: tuple[float, float] = (0.5, 0.5)):
+                 contrast_sigma: float = 0.0, input_normalization: tuple[float, float] = (0.5, 0.5)):
         super().__init__()
         input_sizes = input_sizes or {role: (256, 256) for role in ROLES}
         if set(input_sizes) != set(ROLES):
@@ -129,20 +136,25 @@ class HeadsetEncoder(nn.Module):
         self.kernel_size = kernel_size
         self.latent_dim = latent_dim
         self.highpass_sigma = float(highpass_sigma)
+        self.contrast_sigma = float(contrast_sigma)
         self.input_normalization = (float(input_normalization[0]), float(input_normalization[1]))
-        if self.highpass_sigma > 0:
-            taps = gaussian_taps(self.highpass_sigma)
+        if self.contrast_sigma > 0 and self.highpass_sigma <= 0:
+            raise ValueError("contrast_sigma needs highpass_sigma: local contrast is that of the log high-pass")
+        # Each blur as two matrix products (rows, then columns), the mirrored borders folded in: ONNX
+        # Runtime runs a 64×64 product in microseconds, where a one-channel convolution with padding
+        # ops took 0.3 ms of a 0.45 ms encoder run (measured). Derived, not saved.
+        for name, sigma in (("blur", self.highpass_sigma), ("contrast", self.contrast_sigma)):
+            if sigma <= 0:
+                continue
+            taps = gaussian_taps(sigma)
             smallest = min(min(s) for s in self.input_sizes.values())
             if len(taps) // 2 >= smallest:
-                raise ValueError(f"highpass_sigma {highpass_sigma} px: the blur's radius {len(taps) // 2} is not "
-                                 f"smaller than the {smallest}-pixel input")
-            # The blur as two matrix products (rows, then columns), the mirrored borders folded in:
-            # ONNX Runtime runs a 64×64 product in microseconds, where a one-channel convolution with
-            # padding ops took 0.3 ms of a 0.45 ms encoder run (measured). Derived, not saved.
+                raise ValueError(f"{'highpass' if name == 'blur' else name}_sigma {sigma:g} px: the blur's radius "
+                                 f"{len(taps) // 2} is not smaller than the {smallest}-pixel input")
             for role, (h, w) in self.input_sizes.items():
-                self.register_buffer(f"blur_rows_{role}", torch.from_numpy(blur_matrix(h, taps)),
+                self.register_buffer(f"{name}_rows_{role}", torch.from_numpy(blur_matrix(h, taps)),
                                      persistent=False)
-                self.register_buffer(f"blur_cols_{role}", torch.from_numpy(blur_matrix(w, taps).T.copy()),
+                self.register_buffer(f"{name}_cols_{role}", torch.from_numpy(blur_matrix(w, taps).T.copy()),
                                      persistent=False)
         self.branches = nn.ModuleDict(
             {role: Branch(*self.input_sizes[role], base_width, kernel_size) for role in ROLES}
@@ -171,28 +183,47 @@ class HeadsetEncoder(nn.Module):
             getattr(self, f"pixel_mean_{role}")[k].copy_(torch.as_tensor(mean))
             getattr(self, f"pixel_spread_{role}")[k].copy_(torch.as_tensor(spread))
 
+    def _role_of(self, x: torch.Tensor, role: str | None, what: str) -> str:
+        if role is not None:
+            return role
+        role = next((r for r in ROLES if self.input_sizes[r] == tuple(x.shape[-2:])), None)
+        if role is None:
+            raise ValueError(f"{what}: no input of size {tuple(x.shape[-2:])} (the roles' are {self.input_sizes})")
+        return role
+
     def log_highpass(self, x: torch.Tensor, role: str | None = None) -> torch.Tensor:
         """log(I + 0.02) minus its Gaussian blur (reflected at the borders), I the intensity in [0, 1]
         the normalized input x [N, 1, H, W] stands for; x itself when highpass_sigma is 0. `role` picks
         the blur matrices of that role's input size (any role, when all have x's size)."""
         if self.highpass_sigma <= 0:
             return x
-        if role is None:
-            role = next((r for r in ROLES if self.input_sizes[r] == tuple(x.shape[-2:])), None)
-            if role is None:
-                raise ValueError(f"log_highpass: no input of size {tuple(x.shape[-2:])} (the roles' are "
-                                 f"{self.input_sizes})")
+        role = self._role_of(x, role, "log_highpass")
         mean, std = self.input_normalization
         L = torch.log(torch.clamp(x * std + mean, min=0.0) + LOG_FLOOR)
         blurred = getattr(self, f"blur_rows_{role}") @ L @ getattr(self, f"blur_cols_{role}")
         return L - blurred
 
+    def local_contrast(self, h: torch.Tensor, role: str | None = None) -> torch.Tensor:
+        """h / sqrt(G(h²) + 0.03²), G the Gaussian of contrast_sigma (reflected at the borders); h itself
+        when contrast_sigma is 0."""
+        if self.contrast_sigma <= 0:
+            return h
+        role = self._role_of(h, role, "local_contrast")
+        energy = getattr(self, f"contrast_rows_{role}") @ (h * h) @ getattr(self, f"contrast_cols_{role}")
+        return h / torch.sqrt(energy + CONTRAST_FLOOR * CONTRAST_FLOOR)
+
+    def input_transform(self, x: torch.Tensor, role: str | None = None) -> torch.Tensor:
+        """The fixed transform before the standardization: the log high-pass, then the local contrast
+        normalization (each only where configured)."""
+        return self.local_contrast(self.log_highpass(x, role), role)
+
     def standardize(self, role: str, x: torch.Tensor, R: torch.Tensor | None = None,
                     highpassed: bool = False) -> torch.Tensor:
-        """x' = (h(x) − mean_R) / spread_R per pixel, h the log high-pass (or nothing; nothing either when
-        x is `highpassed` already, as training augments it); R [N] (0 synthetic, 1 real), None: all real."""
+        """x' = (h(x) − mean_R) / spread_R per pixel, h the input transform (or nothing; nothing either when
+        x is `highpassed` already — transformed, as training augments it); R [N] (0 synthetic, 1 real),
+        None: all real."""
         if not highpassed:
-            x = self.log_highpass(x, role)
+            x = self.input_transform(x, role)
         mean, spread = getattr(self, f"pixel_mean_{role}"), getattr(self, f"pixel_spread_{role}")
         if R is None:
             return (x - mean[1:2]) / spread[1:2]
@@ -212,4 +243,4 @@ class HeadsetEncoder(nn.Module):
     def config(self) -> dict:
         return {"input_sizes": {r: list(s) for r, s in self.input_sizes.items()}, "base_width": self.base_width,
                 "latent_dim": self.latent_dim, "kernel_size": self.kernel_size, "highpass_sigma": self.highpass_sigma,
-                "input_normalization": list(self.input_normalization)}
+                "contrast_sigma": self.contrast_sigma, "input_normalization": list(self.input_normalization)}

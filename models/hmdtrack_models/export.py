@@ -76,7 +76,7 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
 
 
 def input_transform_nodes(model) -> list[str]:
-    """Names of the nodes of the encoder's fixed input transform (log high-pass, per-pixel
+    """Names of the nodes of the encoder's fixed input transform (log high-pass, local contrast, per-pixel
     standardization): every node that depends only on the graph's inputs and constants, up to each
     branch's first convolution, where the learned network begins. They stay float in the int8 encoder:
     the high-pass leaves differences of a few hundredths of log intensity, which one 8-bit step of the

@@ -50,8 +50,12 @@ class TrainConfig:
     threads: int = 0
     lambda_a: float = LAMBDA_A  # eq. 9's λ_A (λ_H = 1 and λ_Y = 0.1 as the paper's)
     highpass_sigma: float = 0.0  # HeadsetEncoder.log_highpass's blur in input pixels (0: none)
+    contrast_sigma: float = 0.0  # HeadsetEncoder.local_contrast's blur in input pixels (0: none)
     augment_gain: float = 0.15  # augmentation: intensity (log-contrast, high-passed) gain in 1 ± this
     augment_blur: float = 0.0  # augmentation: a Gaussian blur of σ ~ U(0, this) input pixels per image
+    augment_shift: float = 0.05  # augmentation: translation in ± this fraction of the image's side
+    augment_scale: float = 0.1  # augmentation: scale in 1 ± this
+    augment_rotation: float = 10.0  # augmentation: rotation in ± this many degrees
 
     def inputs(self) -> list[dict]:
         return [{"role": r, "name": r, "width": self.input_size, "height": self.input_size, **NORMALIZATION}
@@ -61,7 +65,7 @@ class TrainConfig:
 def build_model(config: TrainConfig) -> TrackingVAE:
     sizes = {r: (config.input_size, config.input_size) for r in ROLES}
     encoder = HeadsetEncoder(sizes, base_width=config.base_width, kernel_size=config.kernel_size,
-                             highpass_sigma=config.highpass_sigma,
+                             highpass_sigma=config.highpass_sigma, contrast_sigma=config.contrast_sigma,
                              input_normalization=(NORMALIZATION["mean"], NORMALIZATION["std"]))
     decoder = HeadsetDecoder(sizes, base_width=config.decoder_width, kernel_size=4)
     return TrackingVAE(encoder, decoder, config.z_dim)
@@ -196,13 +200,15 @@ def _measure_statistics(model: TrackingVAE, data: FrameSet, syn_idx, real_idx, c
 
 
 def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainConfig) -> dict:
-    """Images as the encoder's standardization takes them in training: log high-passed (when the
-    encoder does that), then augmented — after the high-pass, so that the moved image's border is no
+    """Images as the encoder's standardization takes them in training: through the encoder's input
+    transform (log high-pass, local contrast, where it has them), then augmented — after the high-pass, so that the moved image's border is no
     edge and the gain acts on the log-contrast, which a gain on the intensity would not change."""
-    H = {r: encoder.log_highpass(x, r) for r, x in H.items()}
+    H = {r: encoder.input_transform(x, r) for r, x in H.items()}
     if config.augment:
         H = {r: augment(x, g, highpassed=encoder.highpass_sigma > 0, max_gain=config.augment_gain,
-                        max_blur=config.augment_blur) for r, x in H.items()}
+                        max_blur=config.augment_blur, max_shift=config.augment_shift,
+                        max_scale=config.augment_scale, max_rotation_deg=config.augment_rotation)
+             for r, x in H.items()}
     return H
 
 

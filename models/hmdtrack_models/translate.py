@@ -48,7 +48,7 @@ def translate(checkpoint: str | Path, recording: str | Path, out: str | Path, fr
                                   + getattr(enc, f"pixel_mean_{r}")[k] for r in ROLES}
         own = undo(model.decoder(mu, R_own), k_own)
         other = undo(model.decoder(mu, 1 - R_own), k_other)
-        shown = {r: enc.log_highpass(H[r], r) for r in ROLES}
+        shown = {r: enc.input_transform(H[r], r) for r in ROLES}
     if enc.highpass_sigma > 0:  # no fixed range: each camera's from its inputs
         ranges = {r: tuple(np.percentile(shown[r].numpy(), (1, 99))) for r in ROLES}
     else:  # the normalized inputs' range, intensities 0-1

@@ -106,13 +106,17 @@ def test_time_runs_times_runs_on_the_bound_inputs(small_package):
 def test_the_fixed_input_transform_is_found_for_the_int8_encoder_to_keep_float(tmp_path):
     onnx = pytest.importorskip("onnx")
     sizes = {r: (32, 32) for r in ROLES}
-    encoder = HeadsetEncoder(sizes, base_width=4, kernel_size=3, highpass_sigma=2.0).eval()
-    export.export_onnx(encoder, tmp_path / "e.onnx")
-    model = onnx.load(str(tmp_path / "e.onnx"))
-    fixed = set(export.input_transform_nodes(model))
-    by_name = {n.name: n for n in model.graph.node}
-    ops = [by_name[n].op_type for n in fixed]
-    # Per branch: the log, the blur (two matrix products), the standardization.
-    assert ops.count("Log") == 3 and ops.count("MatMul") == 6 and ops.count("Div") >= 3 and "Conv" not in ops
-    learned = [n for n in model.graph.node if n.op_type == "Conv" and n.name not in fixed]
-    assert len(learned) == 3 * 8  # eight convolutions per branch, all of them quantized
+    for contrast, matmuls in ((0.0, 6), (2.0, 12)):
+        encoder = HeadsetEncoder(sizes, base_width=4, kernel_size=3, highpass_sigma=2.0,
+                                 contrast_sigma=contrast).eval()
+        export.export_onnx(encoder, tmp_path / "e.onnx")
+        model = onnx.load(str(tmp_path / "e.onnx"))
+        fixed = set(export.input_transform_nodes(model))
+        by_name = {n.name: n for n in model.graph.node}
+        ops = [by_name[n].op_type for n in fixed]
+        # Per branch: the log, the blur (two matrix products), the local contrast's (two more, a square
+        # root), the standardization.
+        assert ops.count("Log") == 3 and ops.count("MatMul") == matmuls and ops.count("Div") >= 3, contrast
+        assert ops.count("Sqrt") == (3 if contrast else 0) and "Conv" not in ops
+        learned = [n for n in model.graph.node if n.op_type == "Conv" and n.name not in fixed]
+        assert len(learned) == 3 * 8  # eight convolutions per branch, all of them quantized

@@ -132,16 +132,18 @@ def test_training_measures_each_modalitys_pixel_statistics(tmp_path, real_record
 def test_highpass_model_exports_and_measures_statistics_of_what_it_sees(tmp_path, real_recording,
                                                                        synthetic_recording):
     cfg = config(tmp_path, real_recording, synthetic_recording, steps=1, lr=1e-12, augment=False,
-                 highpass_sigma=2.0)
+                 highpass_sigma=2.0, contrast_sigma=3.0)
     ckpt = train(cfg, progress=False)
     model, loaded, _ = load_checkpoint(ckpt)
     assert loaded.highpass_sigma == 2.0 and model.encoder.highpass_sigma == 2.0
+    assert loaded.contrast_sigma == 3.0 and model.encoder.contrast_sigma == 3.0
     frames = list(hmdtrack.HeadsetFrames(str(real_recording), cfg.inputs()))
     x = torch.from_numpy(np.stack([f["inputs"]["mouth"] for f in frames])[:, None])
     with torch.no_grad():
-        seen = model.encoder.log_highpass(x).numpy()
+        seen = model.encoder.input_transform(x).numpy()
     np.testing.assert_allclose(model.encoder.pixel_mean_mouth[1].numpy(), seen.mean(axis=0), atol=1e-5)
-    # The package's encoder does the log high-pass itself: ONNX Runtime through the C++ core matches.
+    # The package's encoder does the log high-pass and the local contrast itself: ONNX Runtime through
+    # the C++ core matches.
     p = hmdtrack.ModelPackage.load(str(export_checkpoint(ckpt, tmp_path / "pkg", "test")))
     assert worst_mu_difference(p, model, frames[:8]) <= 1e-4
 
@@ -251,8 +253,12 @@ def test_augmentation_gain_and_blur_are_set_by_the_command_line_and_change_what_
     p = subprocess.run([sys.executable, "-m", "hmdtrack", "train", "--real", str(real_recording), "--synthetic",
                         str(synthetic_recording), "--out", str(tmp_path / "cli"), "--steps", "1", "--batch", "2",
                         "--input-size", "32", "--base-width", "4", "--decoder-width", "8", "--threads", "1",
-                        "--augment-blur", "0.5", "--augment-gain", "0.3", "--quiet"],
+                        "--augment-blur", "0.5", "--augment-gain", "0.3", "--augment-shift", "0.02",
+                        "--augment-scale", "0.03", "--augment-rotation", "2", "--highpass-sigma", "2",
+                        "--contrast-sigma", "2", "--quiet"],
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     saved = json.loads((tmp_path / "cli" / "config.json").read_text())
     assert saved["augment_blur"] == 0.5 and saved["augment_gain"] == 0.3
+    assert (saved["augment_shift"], saved["augment_scale"], saved["augment_rotation"]) == (0.02, 0.03, 2.0)
+    assert saved["contrast_sigma"] == 2.0

@@ -215,3 +215,36 @@ def test_log_highpass_against_opencv_and_what_it_takes_out():
     assert torch.equal(plain.log_highpass(t), t)
     with pytest.raises(ValueError, match="not smaller than the 32-pixel input"):
         HeadsetEncoder({r: (32, 32) for r in ROLES}, base_width=4, kernel_size=3, highpass_sigma=11)
+
+
+def test_local_contrast_against_opencv_and_what_it_equalizes():
+    import cv2
+
+    enc = HeadsetEncoder({r: (32, 32) for r in ROLES}, base_width=4, kernel_size=3, highpass_sigma=2.0,
+                         contrast_sigma=3.0)
+    yy, xx = np.mgrid[0:32, 0:32] / 31.0
+    inside = (xx > 0.3) & (xx < 0.7) & (yy > 0.4)  # a lip-like region: a strong albedo step, and a faint one
+
+    def seen(step):
+        x = (np.where(inside, 0.8 * step, 0.8) - 0.5) / 0.5
+        with torch.no_grad():
+            return enc.input_transform(torch.from_numpy(x.astype(np.float32))[None, None])[0, 0].numpy()
+
+    strong, faint = seen(0.3), seen(0.85)
+    # OpenCV: h / sqrt(G(h²) + 0.03²), both blurs mirrored at the border without repeating it.
+    L = np.log(np.where(inside, 0.8 * 0.3, 0.8) + 0.02)
+    h = L - cv2.GaussianBlur(L, (2 * 6 + 1, 2 * 6 + 1), 2.0, borderType=cv2.BORDER_REFLECT_101)
+    want = h / np.sqrt(cv2.GaussianBlur(h * h, (2 * 9 + 1, 2 * 9 + 1), 3.0, borderType=cv2.BORDER_REFLECT_101)
+                       + 0.03 ** 2)
+    np.testing.assert_allclose(strong, want, atol=1e-4)
+    # The same edge, with a step in log intensity 7.4 times smaller, is seen nearly alike (it is above the
+    # floor): the high-pass alone keeps the factor 7.4.
+    assert np.abs(faint).max() > 0.7 * np.abs(strong).max()
+    assert np.corrcoef(faint.ravel(), strong.ravel())[0, 1] > 0.99
+    hp = enc.log_highpass(torch.from_numpy(((np.where(inside, 0.8 * 0.85, 0.8) - 0.5) / 0.5)
+                                           .astype(np.float32))[None, None])[0, 0].numpy()
+    assert np.abs(hp).max() < np.abs(h).max() / 5
+    # A flat image stays flat (the floor), and without a high-pass there is nothing to normalize.
+    assert np.abs(seen(1.0)).max() < 1e-5
+    with pytest.raises(ValueError, match="contrast_sigma needs highpass_sigma"):
+        HeadsetEncoder({r: (32, 32) for r in ROLES}, base_width=4, kernel_size=3, contrast_sigma=3.0)

@@ -164,8 +164,10 @@ def _train(args: argparse.Namespace) -> int:
         steps=args.steps, batch=args.batch, lr=args.lr, seed=args.seed, input_size=args.input_size,
         base_width=args.base_width, kernel_size=args.kernel_size, decoder_width=args.decoder_width,
         device=args.device, checkpoint_every=args.checkpoint_every, baseline=args.baseline, threads=args.threads,
-        lambda_a=args.lambda_a, highpass_sigma=args.highpass_sigma, augment_gain=args.augment_gain,
-        augment_blur=args.augment_blur)
+        lambda_a=args.lambda_a, highpass_sigma=args.highpass_sigma, contrast_sigma=args.contrast_sigma,
+        augment_gain=args.augment_gain,
+        augment_blur=args.augment_blur, augment_shift=args.augment_shift, augment_scale=args.augment_scale,
+        augment_rotation=args.augment_rotation)
     try:
         path = training.train(config, resume=args.resume, progress=not args.quiet)
     except ValueError as e:
@@ -330,12 +332,21 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--highpass-sigma", type=float, default=0.0,
                     help="encoder inputs as log intensity minus its Gaussian blur of this many pixels (0: off; "
                          "models/README.md)")
+    tr.add_argument("--contrast-sigma", type=float, default=0.0,
+                    help="then divide the high-passed input by its local RMS over a Gaussian of this many pixels "
+                         "(0: off; needs --highpass-sigma; models/README.md)")
     tr.add_argument("--augment-gain", type=float, default=0.15, metavar="G",
                     help="augmentation: each image's intensity gain drawn from [1 - G, 1 + G] (with the high-pass: "
                          "its log-contrast)")
     tr.add_argument("--augment-blur", type=float, default=0.0, metavar="SIGMA",
                     help="augmentation: blur each image by a Gaussian of sigma drawn from [0, SIGMA] input pixels "
                          "(0: off; models/README.md)")
+    tr.add_argument("--augment-shift", type=float, default=0.05, metavar="F",
+                    help="augmentation: translate each image by up to F of its side in x and y")
+    tr.add_argument("--augment-scale", type=float, default=0.1, metavar="S",
+                    help="augmentation: scale each image by a factor drawn from [1 - S, 1 + S]")
+    tr.add_argument("--augment-rotation", type=float, default=10.0, metavar="DEG",
+                    help="augmentation: rotate each image by up to DEG degrees")
     tr.add_argument("--baseline", action="store_true", help="synthetic frames only, no decoder: z from A mu_y")
     tr.add_argument("--resume", action="store_true", help="continue from --out/checkpoint.pt")
     tr.add_argument("--threads", type=int, default=0, help="torch threads (0: the CPUs, shared among ranks)")
