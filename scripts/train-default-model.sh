@@ -8,7 +8,8 @@
 # and one real recording each, 200 frames at 10 Hz (20 s of expressions; slip drawn from the seed):
 # synthetic seeds 1110-1149, real seeds 2110-2149. Many people for a short while each: with six people
 # the encoder learnt those six faces and missed a seventh (models/README.md). Evaluation: identity 9,
-# seed 3000, 600 real frames at 15 Hz.
+# seed 3000 (the recording), and identities 5-8, seeds 3005-3008 — one person decides little
+# (models/README.md, session 6) — 600 real frames at 15 Hz each.
 set -eu
 OUT=${1:-build/default-model}
 HM=${HMDTRACK:-.venv/bin/hmdtrack}
@@ -24,6 +25,9 @@ start=$(date +%s)
     echo "$OUT/data/real$k --domain real --seed $((2100 + k)) --identity $k --frames 200 --fps 10"
   done
   echo "$OUT/data/eval-real --domain real --seed 3000 --identity 9 --frames 600 --fps 15"
+  for k in 5 6 7 8; do
+    echo "$OUT/data/eval-real$k --domain real --seed $((3000 + k)) --identity $k --frames 600 --fps 15"
+  done
 } | while read -r dir args; do
   # One process per recording, $JOBS at a time; a recording is complete once it has its final name.
   [ -d "$dir" ] || echo "$dir $args"
@@ -43,5 +47,7 @@ rm -rf "$OUT/default" "$OUT/baseline-synthetic-only"
 $HM export "$OUT/vae/checkpoint.pt" --out "$OUT/default" --name default --int8 \
   --calibration-recording "$OUT/data/real10"
 $HM export "$OUT/baseline/checkpoint.pt" --out "$OUT/baseline-synthetic-only" --name baseline-synthetic-only
-$HM eval --model "$OUT/default" --model "$OUT/baseline-synthetic-only" --int8 --recording "$OUT/data/eval-real" --json
+for rec in eval-real eval-real5 eval-real6 eval-real7 eval-real8; do
+  $HM eval --model "$OUT/default" --model "$OUT/baseline-synthetic-only" --int8 --recording "$OUT/data/$rec" --json
+done
 echo "total: $(( $(date +%s) - start )) s" >&2

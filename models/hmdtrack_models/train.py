@@ -201,8 +201,9 @@ def _measure_statistics(model: TrackingVAE, data: FrameSet, syn_idx, real_idx, c
 
 def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainConfig) -> dict:
     """Images as the encoder's standardization takes them in training: through the encoder's input
-    transform (log high-pass, local contrast, where it has them), then augmented — after the high-pass, so that the moved image's border is no
-    edge and the gain acts on the log-contrast, which a gain on the intensity would not change."""
+    transform (log high-pass, local contrast, where it has them), then augmented — after it, so that
+    the moved image's border is no edge and the gain acts on the log-contrast, which a gain on the
+    intensity would not change."""
     H = {r: encoder.input_transform(x, r) for r, x in H.items()}
     if config.augment:
         H = {r: augment(x, g, highpassed=encoder.highpass_sigma > 0, max_gain=config.augment_gain,
