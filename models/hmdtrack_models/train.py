@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import sys
 import time
@@ -92,6 +93,13 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
         raise ValueError("train: give at least one --synthetic recording (z is learned from them)")
     if not config.real and not config.baseline:
         raise ValueError("train: the tracking VAE needs --real recordings too (or train the --baseline)")
+    ranges = (("augment-shift", config.augment_shift, 0.5), ("augment-scale", config.augment_scale, 1.0),
+              ("augment-gain", config.augment_gain, 1.0), ("augment-rotation", config.augment_rotation, 180.0),
+              ("augment-blur", config.augment_blur, math.inf), ("contrast-sigma", config.contrast_sigma, math.inf),
+              ("highpass-sigma", config.highpass_sigma, math.inf))
+    for name, value, top in ranges:
+        if not 0 <= value < top:
+            raise ValueError(f"train: --{name} must be at least 0 and below {top:g}, got {value:g}")
 
     data = load_recordings([*config.synthetic, *([] if config.baseline else config.real)], config.inputs(),
                            config.z_dim)

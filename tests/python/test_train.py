@@ -262,3 +262,30 @@ def test_augmentation_gain_and_blur_are_set_by_the_command_line_and_change_what_
     assert saved["augment_blur"] == 0.5 and saved["augment_gain"] == 0.3
     assert (saved["augment_shift"], saved["augment_scale"], saved["augment_rotation"]) == (0.02, 0.03, 2.0)
     assert saved["contrast_sigma"] == 2.0
+
+
+def test_augmentation_ranges_reach_what_training_sees_and_bad_ones_are_refused(tmp_path, real_recording,
+                                                                              synthetic_recording):
+    from dataclasses import replace
+
+    from hmdtrack_models.train import _seen, build_model
+
+    cfg = config(tmp_path, real_recording, synthetic_recording, highpass_sigma=2.0)
+    encoder = build_model(cfg).encoder
+    x = torch.from_numpy(np.random.default_rng(0).uniform(-1, 1, (4, 1, 32, 32)).astype(np.float32))
+    plain = encoder.input_transform(x)
+    # Every range at zero: training sees the transformed images as they are (grid_sample at the pixel
+    # centres), so the ranges, not constants inside augment(), decide what moves.
+    still = replace(cfg, augment_shift=0.0, augment_scale=0.0, augment_rotation=0.0, augment_gain=0.0)
+    g = torch.Generator().manual_seed(0)
+    torch.testing.assert_close(_seen(encoder, {"mouth": x}, g, still)["mouth"], plain, atol=1e-5, rtol=0)
+    moved = replace(still, augment_rotation=10.0)
+    assert (_seen(encoder, {"mouth": x}, torch.Generator().manual_seed(0), moved)["mouth"] - plain).abs().max() > 0.1
+    for flag, value, message in (("--augment-scale", "1", "--augment-scale must be at least 0 and below 1, got 1"),
+                                 ("--augment-shift", "-0.1", "--augment-shift must be at least 0"),
+                                 ("--contrast-sigma", "nan", "--contrast-sigma must be at least 0")):
+        p = subprocess.run([sys.executable, "-m", "hmdtrack", "train", "--real", str(real_recording), "--synthetic",
+                            str(synthetic_recording), "--out", str(tmp_path / "bad"), "--steps", "1", flag, value,
+                            "--quiet"], capture_output=True, text=True, timeout=300)
+        assert p.returncode == 2 and message in p.stderr, p.stderr
+        assert not (tmp_path / "bad" / "checkpoint.pt").exists()
