@@ -4,11 +4,13 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
 
 from . import Error, LiveTracker, onnxruntime_version, version
+from .dispatch import results
 
 PREVIEW_DIMS = 4  # z values shown per row by `run`
 
@@ -78,14 +80,7 @@ def _run(args: argparse.Namespace) -> int:
     last_line, count, latencies = started, 0, []
     tracker.start()
     try:
-        while True:
-            result = tracker.next(1.0)
-            if result is None and tracker.finished:
-                result = tracker.next(0.0)  # a last result may have come between the two calls
-                if result is None:
-                    break
-            if result is None:
-                continue
+        for result in results(tracker, 1.0):
             count += 1
             latencies.append(result.latency_ns / 1e6)
             if not args.quiet:
@@ -159,15 +154,11 @@ def _train(args: argparse.Namespace) -> int:
     training = _models("train", "train")
     if training is None:
         return 2
-    config = training.TrainConfig(
-        real=[str(p) for p in args.real], synthetic=[str(p) for p in args.synthetic], out=str(args.out),
-        steps=args.steps, batch=args.batch, lr=args.lr, seed=args.seed, input_size=args.input_size,
-        base_width=args.base_width, kernel_size=args.kernel_size, decoder_width=args.decoder_width,
-        device=args.device, checkpoint_every=args.checkpoint_every, baseline=args.baseline, threads=args.threads,
-        lambda_a=args.lambda_a, highpass_sigma=args.highpass_sigma, contrast_sigma=args.contrast_sigma,
-        augment_gain=args.augment_gain,
-        augment_blur=args.augment_blur, augment_shift=args.augment_shift, augment_scale=args.augment_scale,
-        augment_rotation=args.augment_rotation)
+    # The options given, by TrainConfig's field names: TrainConfig has the defaults, the parser none.
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(training.TrainConfig) if hasattr(args, f.name)}
+    given.update(real=[str(p) for p in given.get("real", [])], synthetic=[str(p) for p in args.synthetic],
+                 out=str(args.out))
+    config = training.TrainConfig(**given)
     try:
         path = training.train(config, resume=args.resume, progress=not args.quiet)
     except ValueError as e:
@@ -313,44 +304,45 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(func=_simulate)
 
-    tr = sub.add_parser("train", help="train the tracking VAE (eq. 9) or the synthetic-only baseline (needs PyTorch)")
-    tr.add_argument("--real", type=Path, nargs="+", default=[], help="real-domain recordings (no z needed)")
+    tr = sub.add_parser("train", help="train the tracking VAE (eq. 9) or the synthetic-only baseline (needs PyTorch)",
+                        argument_default=argparse.SUPPRESS)  # an option not given: TrainConfig's default
+    tr.add_argument("--real", type=Path, nargs="+", help="real-domain recordings (no z needed)")
     tr.add_argument("--synthetic", type=Path, nargs="+", required=True, help="synthetic recordings with z.csv")
     tr.add_argument("--out", type=Path, required=True, help="training folder: checkpoint.pt, metrics.csv")
-    tr.add_argument("--steps", type=int, default=1000)
-    tr.add_argument("--batch", type=int, default=16)
-    tr.add_argument("--lr", type=float, default=2e-4)
-    tr.add_argument("--seed", type=int, default=0)
-    tr.add_argument("--input-size", type=int, default=64)
-    tr.add_argument("--base-width", type=int, default=16)
-    tr.add_argument("--kernel-size", type=int, default=3)
-    tr.add_argument("--decoder-width", type=int, default=64)
-    tr.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
-    tr.add_argument("--checkpoint-every", type=int, default=200)
-    tr.add_argument("--lambda-a", type=float, default=0.1,
+    tr.add_argument("--steps", type=int)
+    tr.add_argument("--batch", type=int)
+    tr.add_argument("--lr", type=float)
+    tr.add_argument("--seed", type=int)
+    tr.add_argument("--input-size", type=int)
+    tr.add_argument("--base-width", type=int)
+    tr.add_argument("--kernel-size", type=int)
+    tr.add_argument("--decoder-width", type=int)
+    tr.add_argument("--device", choices=("cpu", "cuda"))
+    tr.add_argument("--checkpoint-every", type=int)
+    tr.add_argument("--lambda-a", type=float,
                     help="weight of eq. 9's A term (the paper's 0.1; models/README.md: why the default uses more)")
-    tr.add_argument("--highpass-sigma", type=float, default=0.0,
+    tr.add_argument("--highpass-sigma", type=float,
                     help="encoder inputs as log intensity minus its Gaussian blur of this many pixels (0: off; "
                          "models/README.md)")
-    tr.add_argument("--contrast-sigma", type=float, default=0.0,
+    tr.add_argument("--contrast-sigma", type=float,
                     help="then divide the high-passed input by its local RMS over a Gaussian of this many pixels "
                          "(0: off; needs --highpass-sigma; models/README.md)")
-    tr.add_argument("--augment-gain", type=float, default=0.15, metavar="G",
+    tr.add_argument("--augment-gain", type=float, metavar="G",
                     help="augmentation: each image's intensity gain drawn from [1 - G, 1 + G] (with the high-pass: "
                          "its log-contrast)")
-    tr.add_argument("--augment-blur", type=float, default=0.0, metavar="SIGMA",
+    tr.add_argument("--augment-blur", type=float, metavar="SIGMA",
                     help="augmentation: blur each image by a Gaussian of sigma drawn from [0, SIGMA] input pixels "
                          "(0: off; models/README.md)")
-    tr.add_argument("--augment-shift", type=float, default=0.05, metavar="F",
+    tr.add_argument("--augment-shift", type=float, metavar="F",
                     help="augmentation: translate each image by up to F of its side in x and y")
-    tr.add_argument("--augment-scale", type=float, default=0.1, metavar="S",
+    tr.add_argument("--augment-scale", type=float, metavar="S",
                     help="augmentation: scale each image by a factor drawn from [1 - S, 1 + S]")
-    tr.add_argument("--augment-rotation", type=float, default=10.0, metavar="DEG",
+    tr.add_argument("--augment-rotation", type=float, metavar="DEG",
                     help="augmentation: rotate each image by up to DEG degrees")
     tr.add_argument("--baseline", action="store_true", help="synthetic frames only, no decoder: z from A mu_y")
-    tr.add_argument("--resume", action="store_true", help="continue from --out/checkpoint.pt")
-    tr.add_argument("--threads", type=int, default=0, help="torch threads (0: the CPUs, shared among ranks)")
-    tr.add_argument("--quiet", action="store_true")
+    tr.add_argument("--resume", action="store_true", default=False, help="continue from --out/checkpoint.pt")
+    tr.add_argument("--threads", type=int, help="torch threads (0: the CPUs, shared among ranks)")
+    tr.add_argument("--quiet", action="store_true", default=False)
     tr.set_defaults(func=_train)
 
     ev = sub.add_parser("eval", help="z of model packages against ground truth, through the C++ runtime")

@@ -12,9 +12,23 @@ poller would.
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 from ._core import LiveResult, LiveTracker
+
+
+def results(tracker: LiveTracker, poll_s: float, stopping: threading.Event | None = None) -> Iterator[LiveResult]:
+    """Every result of `tracker`, in order, until it has finished and none is left (or `stopping` is
+    set), waiting up to `poll_s` at a time. After `finished` it looks once more: a last result may have
+    come between a `next()` that timed out and `finished`."""
+    while stopping is None or not stopping.is_set():
+        result = tracker.next(poll_s)
+        if result is None and tracker.finished:
+            result = tracker.next(0.0)
+            if result is None:
+                return
+        if result is not None:
+            yield result
 
 
 class ResultDispatcher:
@@ -32,14 +46,7 @@ class ResultDispatcher:
 
     def _run(self) -> None:
         try:
-            while not self._stopping.is_set():
-                result = self._tracker.next(self._poll_s)
-                if result is None and self._tracker.finished:
-                    result = self._tracker.next(0.0)  # a last result may have come between the two calls
-                    if result is None:
-                        return
-                if result is None:
-                    continue
+            for result in results(self._tracker, self._poll_s, self._stopping):
                 self._callback(result)
                 self.delivered += 1
         except BaseException as e:  # handed to the caller's thread by join()
