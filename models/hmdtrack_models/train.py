@@ -23,7 +23,19 @@ import torch
 
 from .data import ROLES, FrameSet, load_recordings
 from .encoder import HeadsetEncoder, pixel_statistics
-from .vae import LAMBDA_A, LAMBDA_H, LAMBDA_Y, HeadsetDecoder, TrackingVAE, augment, loss_eq9
+from .vae import (
+    AUGMENT_GAIN,
+    AUGMENT_ROTATION_DEG,
+    AUGMENT_SCALE,
+    AUGMENT_SHIFT,
+    LAMBDA_A,
+    LAMBDA_H,
+    LAMBDA_Y,
+    HeadsetDecoder,
+    TrackingVAE,
+    augment,
+    loss_eq9,
+)
 
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.csv"
@@ -52,11 +64,11 @@ class TrainConfig:
     lambda_a: float = LAMBDA_A  # eq. 9's λ_A (λ_H = 1 and λ_Y = 0.1 as the paper's)
     highpass_sigma: float = 0.0  # HeadsetEncoder.log_highpass's blur in input pixels (0: none)
     contrast_sigma: float = 0.0  # HeadsetEncoder.local_contrast's blur in input pixels (0: none)
-    augment_gain: float = 0.15  # augmentation: intensity (log-contrast, high-passed) gain in 1 ± this
+    augment_gain: float = AUGMENT_GAIN  # augmentation: intensity (log-contrast, high-passed) gain in 1 ± this
     augment_blur: float = 0.0  # augmentation: a Gaussian blur of σ ~ U(0, this) input pixels per image
-    augment_shift: float = 0.05  # augmentation: translation in ± this fraction of the image's side
-    augment_scale: float = 0.1  # augmentation: scale in 1 ± this
-    augment_rotation: float = 10.0  # augmentation: rotation in ± this many degrees
+    augment_shift: float = AUGMENT_SHIFT  # augmentation: translation in ± this fraction of the image's side
+    augment_scale: float = AUGMENT_SCALE  # augmentation: scale in 1 ± this
+    augment_rotation: float = AUGMENT_ROTATION_DEG  # augmentation: rotation in ± this many degrees
 
     def inputs(self) -> list[dict]:
         return [{"role": r, "name": r, "width": self.input_size, "height": self.input_size, **NORMALIZATION}
@@ -81,14 +93,7 @@ def _distributed(device: str) -> tuple[int, int]:
 
 def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> Path:
     """Trains and returns the path of the final checkpoint."""
-    rank, world = _distributed(config.device)
-    out = Path(config.out)
-    if rank == 0:
-        out.mkdir(parents=True, exist_ok=True)
-    if config.threads or torch.get_num_threads() < (os.cpu_count() or 1) // world:
-        # Debian's torch starts with one thread (docs/performance.md).
-        torch.set_num_threads(config.threads or max(1, (os.cpu_count() or 1) // world))
-    device = torch.device(config.device)
+    # A bad configuration is refused before anything is written or any process group joined.
     if not config.synthetic:
         raise ValueError("train: give at least one --synthetic recording (z is learned from them)")
     if not config.real and not config.baseline:
@@ -100,6 +105,14 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     for name, value, top in ranges:
         if not 0 <= value < top:
             raise ValueError(f"train: --{name} must be at least 0 and below {top:g}, got {value:g}")
+    rank, world = _distributed(config.device)
+    out = Path(config.out)
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+    if config.threads or torch.get_num_threads() < (os.cpu_count() or 1) // world:
+        # Debian's torch starts with one thread (docs/performance.md).
+        torch.set_num_threads(config.threads or max(1, (os.cpu_count() or 1) // world))
+    device = torch.device(config.device)
 
     data = load_recordings([*config.synthetic, *([] if config.baseline else config.real)], config.inputs(),
                            config.z_dim)

@@ -22,6 +22,8 @@ from .encoder import CONV_LAYERS, LEAKINESS, ROLES, HeadsetEncoder
 
 # eq. 9: λ_H ‖H − Ĥ‖² + λ_A ‖z − A y‖² + λ_Y KL
 LAMBDA_H, LAMBDA_A, LAMBDA_Y = 1.0, 0.1, 0.1
+# The augmentation's default ranges: shift as a fraction of the side, scale 1 ± this, degrees, gain 1 ± this.
+AUGMENT_SHIFT, AUGMENT_SCALE, AUGMENT_ROTATION_DEG, AUGMENT_GAIN = 0.05, 0.1, 10.0, 0.15
 
 
 def decoder_channels(base_width: int, layers: int = CONV_LAYERS) -> list[int]:
@@ -160,8 +162,9 @@ def loss_eq9(H: dict[str, torch.Tensor], out: dict, z: torch.Tensor, synthetic: 
 
 
 def augment(x: torch.Tensor, generator: torch.Generator, *, mean: float = 0.5, std: float = 0.5,
-            max_shift: float = 0.05, max_scale: float = 0.1, max_rotation_deg: float = 10.0,
-            max_gain: float = 0.15, highpassed: bool = False, max_blur: float = 0.0) -> torch.Tensor:
+            max_shift: float = AUGMENT_SHIFT, max_scale: float = AUGMENT_SCALE,
+            max_rotation_deg: float = AUGMENT_ROTATION_DEG, max_gain: float = AUGMENT_GAIN, highpassed: bool = False,
+            max_blur: float = 0.0) -> torch.Tensor:
     """The paper's augmentation: "a random translation, scaling, and rotation crop on the images" and a
     random scaling of "the intensity values". x: [N, 1, H, W] normalized as x = (p − mean) / std; each
     image gets its own affine map (shift as a fraction of the side) and gain on p; outside the image,

@@ -289,3 +289,4 @@ def test_augmentation_ranges_reach_what_training_sees_and_bad_ones_are_refused(t
                             "--quiet"], capture_output=True, text=True, timeout=300)
         assert p.returncode == 2 and message in p.stderr, p.stderr
         assert not (tmp_path / "bad" / "checkpoint.pt").exists()
+        assert not (tmp_path / "bad").exists()  # refused before the training folder is made
