@@ -21,7 +21,7 @@ import json
 
 import numpy as np
 import torch
-from hmdtrack_models.data import load_recordings
+from hmdtrack_models.data import load_recordings, match_groundtruth
 from hmdtrack_models.encoder import ROLES
 from hmdtrack_models.evaluate import scores
 from hmdtrack_models.train import load_checkpoint
@@ -71,9 +71,8 @@ def main() -> None:
         out[f"{name}_oracle_r2"] = round(scores(z[half:], X[half:] @ W)["r2"], 4)
     # Pair each synthetic frame with the real frame nearest in time (within 4 ms).
     (ts, ys), (tr, yr) = codes["synthetic"], codes["real"]
-    j = np.clip(np.searchsorted(tr, ts), 1, len(tr) - 1)
-    j = np.where(np.abs(tr[j - 1] - ts) < np.abs(tr[j] - ts), j - 1, j)
-    keep = np.abs(tr[j] - ts) < 4_000_000
+    j = match_groundtruth(ts, tr, 4_000_000)
+    keep = j >= 0
     a, b = ys[keep], yr[j[keep]]
     live = (a.std(axis=0) > 1e-6) & (b.std(axis=0) > 1e-6)
     corr = [np.corrcoef(a[:, d], b[:, d])[0, 1] for d in np.nonzero(live)[0]]

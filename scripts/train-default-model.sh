@@ -17,6 +17,7 @@ STEPS=${STEPS:-8000}
 BASELINE_STEPS=${BASELINE_STEPS:-6000}
 WIDTH=${WIDTH:-16}
 JOBS=${JOBS:-$(nproc)}
+MORE_EVAL="5 6 7 8"  # identities evaluated beside identity 9 (seeds 3005-3008)
 mkdir -p "$OUT/data"
 start=$(date +%s)
 {
@@ -25,7 +26,7 @@ start=$(date +%s)
     echo "$OUT/data/real$k --domain real --seed $((2100 + k)) --identity $k --frames 200 --fps 10"
   done
   echo "$OUT/data/eval-real --domain real --seed 3000 --identity 9 --frames 600 --fps 15"
-  for k in 5 6 7 8; do
+  for k in $MORE_EVAL; do
     echo "$OUT/data/eval-real$k --domain real --seed $((3000 + k)) --identity $k --frames 600 --fps 15"
   done
 } | while read -r dir args; do
@@ -47,7 +48,8 @@ rm -rf "$OUT/default" "$OUT/baseline-synthetic-only"
 $HM export "$OUT/vae/checkpoint.pt" --out "$OUT/default" --name default --int8 \
   --calibration-recording "$OUT/data/real10"
 $HM export "$OUT/baseline/checkpoint.pt" --out "$OUT/baseline-synthetic-only" --name baseline-synthetic-only
-for rec in eval-real eval-real5 eval-real6 eval-real7 eval-real8; do
-  $HM eval --model "$OUT/default" --model "$OUT/baseline-synthetic-only" --int8 --recording "$OUT/data/$rec" --json
+for k in "" $MORE_EVAL; do
+  $HM eval --model "$OUT/default" --model "$OUT/baseline-synthetic-only" --int8 --recording "$OUT/data/eval-real$k" \
+    --json
 done
 echo "total: $(( $(date +%s) - start )) s" >&2

@@ -143,14 +143,15 @@ class HeadsetEncoder(nn.Module):
         # Each blur as two matrix products (rows, then columns), the mirrored borders folded in: ONNX
         # Runtime runs a 64×64 product in microseconds, where a one-channel convolution with padding
         # ops took 0.3 ms of a 0.45 ms encoder run (measured). Derived, not saved.
-        for name, sigma in (("blur", self.highpass_sigma), ("contrast", self.contrast_sigma)):
+        for name, option, sigma in (("blur", "highpass_sigma", self.highpass_sigma),
+                                    ("contrast", "contrast_sigma", self.contrast_sigma)):
             if sigma <= 0:
                 continue
             taps = gaussian_taps(sigma)
             smallest = min(min(s) for s in self.input_sizes.values())
             if len(taps) // 2 >= smallest:
-                raise ValueError(f"{'highpass' if name == 'blur' else name}_sigma {sigma:g} px: the blur's radius "
-                                 f"{len(taps) // 2} is not smaller than the {smallest}-pixel input")
+                raise ValueError(f"{option} {sigma:g} px: the blur's radius {len(taps) // 2} is not smaller than "
+                                 f"the {smallest}-pixel input")
             for role, (h, w) in self.input_sizes.items():
                 self.register_buffer(f"{name}_rows_{role}", torch.from_numpy(blur_matrix(h, taps)),
                                      persistent=False)
