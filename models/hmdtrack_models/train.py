@@ -50,6 +50,7 @@ class TrainConfig:
     steps: int = 1000
     batch: int = 16
     lr: float = 2e-4
+    lr_schedule: str = "constant"  # or "cosine": lr · ½(1 + cos(π · step / steps)), see learning_rate()
     seed: int = 0
     input_size: int = 64
     base_width: int = 16
@@ -61,9 +62,11 @@ class TrainConfig:
     baseline: bool = False  # synthetic frames only, no decoder: z ≈ A mu_y (the paper's straw man)
     augment: bool = True
     threads: int = 0
-    lambda_a: float = LAMBDA_A  # eq. 9's λ_A (λ_H = 1 and λ_Y = 0.1 as the paper's)
+    lambda_a: float = LAMBDA_A  # eq. 9's λ_A (λ_H = 1 as the paper's)
+    lambda_y: float = LAMBDA_Y  # eq. 9's λ_Y, the KL's weight
     highpass_sigma: float = 0.0  # HeadsetEncoder.log_highpass's blur in input pixels (0: none)
     contrast_sigma: float = 0.0  # HeadsetEncoder.local_contrast's blur in input pixels (0: none)
+    decoder_target: str = "input"  # what D reconstructs: the encoder's input, or "highpass": the log high-pass
     augment_gain: float = AUGMENT_GAIN  # augmentation: intensity (log-contrast, high-passed) gain in 1 ± this
     augment_blur: float = 0.0  # augmentation: a Gaussian blur of σ ~ U(0, this) input pixels per image
     augment_shift: float = AUGMENT_SHIFT  # augmentation: translation in ± this fraction of the image's side
@@ -101,10 +104,18 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     ranges = (("augment-shift", config.augment_shift, 0.5), ("augment-scale", config.augment_scale, 1.0),
               ("augment-gain", config.augment_gain, 1.0), ("augment-rotation", config.augment_rotation, 180.0),
               ("augment-blur", config.augment_blur, math.inf), ("contrast-sigma", config.contrast_sigma, math.inf),
-              ("highpass-sigma", config.highpass_sigma, math.inf))
+              ("highpass-sigma", config.highpass_sigma, math.inf), ("lambda-y", config.lambda_y, math.inf))
     for name, value, top in ranges:
         if not 0 <= value < top:
             raise ValueError(f"train: --{name} must be at least 0 and below {top:g}, got {value:g}")
+    if config.decoder_target not in DECODER_TARGETS:
+        raise ValueError(f"train: --decoder-target must be one of {', '.join(DECODER_TARGETS)}, "
+                         f"got {config.decoder_target!r}")
+    if config.decoder_target == "highpass" and config.contrast_sigma <= 0:
+        raise ValueError("train: --decoder-target highpass needs --contrast-sigma (without it the input is the "
+                         "log high-pass already)")
+    if config.lr_schedule not in LR_SCHEDULES:
+        raise ValueError(f"train: --lr-schedule must be one of {', '.join(LR_SCHEDULES)}, got {config.lr_schedule!r}")
     rank, world = _distributed(config.device)
     out = Path(config.out)
     if rank == 0:
@@ -155,9 +166,11 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     try:
         while step < config.steps:
             g = torch.Generator().manual_seed(config.seed * 1_000_003 + step * world + rank)
+            for group in optimizer.param_groups:
+                group["lr"] = learning_rate(config, step)
             batch = _batch(data, syn_idx, real_idx, config, g)
             H = {r: torch.from_numpy(batch["inputs"][r]).to(device) for r in ROLES}
-            H = _seen(model.encoder, H, g, config)
+            H, targets = _seen(model.encoder, H, g, config)
             z = torch.from_numpy(batch["z"]).to(device)
             R = torch.from_numpy(batch["real"].astype(np.float32)).to(device)
             optimizer.zero_grad()
@@ -167,10 +180,10 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
                 loss = (((z - result["z_hat"]) / result["z_scale"]) ** 2).sum() / z.shape[0]
                 parts = {"H": torch.tensor(0.0), "A": loss.detach(), "KL": torch.tensor(0.0)}
             else:
-                result = trained(H, R, generator=g, highpassed=True)
+                result = trained(H, R, generator=g, highpassed=True, targets=targets)
                 # D reconstructs the images as the encoder sees them: standardized per pixel.
                 loss, parts = loss_eq9(result["H"], result, z, synthetic=1 - R,
-                                       lambdas=(LAMBDA_H, config.lambda_a, LAMBDA_Y))
+                                       lambdas=(LAMBDA_H, config.lambda_a, config.lambda_y))
             loss.backward()
             optimizer.step()
             step += 1
@@ -193,6 +206,19 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     return ckpt_path
 
 
+LR_SCHEDULES = ("constant", "cosine")
+DECODER_TARGETS = ("input", "highpass")
+
+
+def learning_rate(config: TrainConfig, step: int) -> float:
+    """The learning rate of step `step` (0-based): `lr` throughout, or decayed along half a cosine to 0 at
+    the last step (Loshchilov & Hutter 2017, SGDR, without restarts). A function of the step alone, so a
+    resumed run continues the schedule where it stopped."""
+    if config.lr_schedule == "cosine":
+        return config.lr * 0.5 * (1.0 + math.cos(math.pi * step / max(1, config.steps)))
+    return config.lr
+
+
 def _measure_statistics(model: TrackingVAE, data: FrameSet, syn_idx, real_idx, config: TrainConfig) -> None:
     """The buffers a run starts with, measured on its training frames."""
     # A regresses standardized z (TrackingVAE): z's per-dimension means spread far more than z varies
@@ -208,30 +234,45 @@ def _measure_statistics(model: TrackingVAE, data: FrameSet, syn_idx, real_idx, c
     g_stats = torch.Generator().manual_seed(config.seed)
 
     def statistics(role, x):
+        """Per-pixel statistics of the encoder's inputs and of D's targets (None: D's targets are the inputs)."""
+        inputs, targets = [], []
         with torch.no_grad():
-            return pixel_statistics(np.concatenate([
-                _seen(model.encoder, {role: torch.from_numpy(x[i:i + 1024])}, g_stats, config)[role].numpy()
-                for i in range(0, len(x), 1024)]))
+            for i in range(0, len(x), 1024):
+                seen, target = _seen(model.encoder, {role: torch.from_numpy(x[i:i + 1024])}, g_stats, config)
+                inputs.append(seen[role].numpy())
+                targets.append(None if target is None else target[role].numpy())
+        return pixel_statistics(np.concatenate(inputs)), (None if targets[0] is None else
+                                                          pixel_statistics(np.concatenate(targets)))
 
     for role in ROLES:
         synthetic = statistics(role, data.inputs[role][syn_idx])
-        model.encoder.set_pixel_statistics(role, "synthetic", *synthetic)
-        model.encoder.set_pixel_statistics(
-            role, "real", *(statistics(role, data.inputs[role][real_idx]) if len(real_idx) else synthetic))
+        real = statistics(role, data.inputs[role][real_idx]) if len(real_idx) else synthetic
+        for modality, (inputs, targets) in (("synthetic", synthetic), ("real", real)):
+            model.encoder.set_pixel_statistics(role, modality, *inputs)
+            if targets is not None:
+                model.set_target_statistics(role, modality, *targets)
 
 
-def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainConfig) -> dict:
+def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainConfig) -> tuple[dict, dict | None]:
     """Images as the encoder's standardization takes them in training: through the encoder's input
     transform (log high-pass, local contrast, where it has them), then augmented — after it, so that
     the moved image's border is no edge and the gain acts on the log-contrast, which a gain on the
-    intensity would not change."""
-    H = {r: encoder.input_transform(x, r) for r, x in H.items()}
+    intensity would not change. Returns (inputs, D's targets): with `decoder_target` "highpass" the
+    targets are the log high-passed images before the local contrast normalization, moved with them
+    (two channels of one augmentation); otherwise None, D reconstructs the inputs."""
+    two = config.decoder_target == "highpass"
+    X = {}
+    for r, x in H.items():
+        hp = encoder.log_highpass(x, r)
+        X[r] = torch.cat([encoder.local_contrast(hp, r), hp], dim=1) if two else encoder.local_contrast(hp, r)
     if config.augment:
-        H = {r: augment(x, g, highpassed=encoder.highpass_sigma > 0, max_gain=config.augment_gain,
+        X = {r: augment(x, g, highpassed=encoder.highpass_sigma > 0, max_gain=config.augment_gain,
                         max_blur=config.augment_blur, max_shift=config.augment_shift,
                         max_scale=config.augment_scale, max_rotation_deg=config.augment_rotation)
-             for r, x in H.items()}
-    return H
+             for r, x in X.items()}
+    if two:
+        return {r: x[:, :1] for r, x in X.items()}, {r: x[:, 1:] for r, x in X.items()}
+    return X, None
 
 
 def _batch(data: FrameSet, syn_idx, real_idx, config: TrainConfig, g: torch.Generator) -> dict:

@@ -18,7 +18,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .encoder import CONV_LAYERS, LEAKINESS, ROLES, HeadsetEncoder
+from .encoder import CONV_LAYERS, LEAKINESS, MODALITIES, ROLES, HeadsetEncoder
 
 # eq. 9: λ_H ‖H − Ĥ‖² + λ_A ‖z − A y‖² + λ_Y KL
 LAMBDA_H, LAMBDA_A, LAMBDA_Y = 1.0, 0.1, 0.1
@@ -107,6 +107,22 @@ class TrackingVAE(nn.Module):
         self.A = nn.Linear(encoder.latent_dim, z_dim)
         self.register_buffer("z_mean", torch.zeros(z_dim))
         self.register_buffer("z_scale", torch.ones(z_dim))
+        # Per-pixel statistics of D's targets when they are not the encoder's inputs (training's
+        # `decoder_target`: the log high-pass before local contrast normalization), as the encoder's.
+        for role in ROLES:
+            shape = (len(MODALITIES), 1, *encoder.input_sizes[role])
+            self.register_buffer(f"target_mean_{role}", torch.zeros(shape))
+            self.register_buffer(f"target_spread_{role}", torch.ones(shape))
+
+    def set_target_statistics(self, role: str, modality: str, mean, spread) -> None:
+        k = MODALITIES.index(modality)
+        with torch.no_grad():
+            getattr(self, f"target_mean_{role}")[k].copy_(torch.as_tensor(mean))
+            getattr(self, f"target_spread_{role}")[k].copy_(torch.as_tensor(spread))
+
+    def standardize_target(self, role: str, x: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
+        k = R.long().view(-1)
+        return (x - getattr(self, f"target_mean_{role}")[k]) / getattr(self, f"target_spread_{role}")[k]
 
     def regress(self, y: torch.Tensor) -> torch.Tensor:
         return self.z_mean + self.z_scale * self.A(y)
@@ -116,11 +132,15 @@ class TrackingVAE(nn.Module):
         return self.z_scale[:, None] * self.A.weight, self.z_mean + self.z_scale * self.A.bias
 
     def forward(self, H: dict[str, torch.Tensor], R: torch.Tensor, sample: bool = True,
-                generator: torch.Generator | None = None, decode: bool = True, highpassed: bool = False):
+                generator: torch.Generator | None = None, decode: bool = True, highpassed: bool = False,
+                targets: dict[str, torch.Tensor] | None = None):
         """`generator` draws the reparameterization noise (training passes its per-step generator, so a
         resumed run draws what the uninterrupted one would have); `decode=False` skips D (the
-        synthetic-only baseline has no decoder term); `highpassed`: H is log high-passed already."""
+        synthetic-only baseline has no decoder term); `highpassed`: H is log high-passed already;
+        `targets`: what D is to reconstruct, if not H (standardized with the target statistics into
+        `out["H"]`)."""
         H_std = {r: self.encoder.standardize(r, H[r], R, highpassed) for r in ROLES}
+        target = H_std if targets is None else {r: self.standardize_target(r, targets[r], R) for r in ROLES}
         mu, log_sigma = self.encoder.encode_standardized(H_std)
         if sample:  # reparameterization: y = mu + sigma * eps
             eps = torch.randn(mu.shape, generator=generator, dtype=mu.dtype).to(mu.device)
@@ -128,7 +148,7 @@ class TrackingVAE(nn.Module):
         else:
             y = mu
         H_hat = self.decoder(y, R) if decode else None
-        return {"H_hat": H_hat, "H": H_std, "mu": mu, "log_sigma": log_sigma, "y": y, "z_hat": self.regress(y),
+        return {"H_hat": H_hat, "H": target, "mu": mu, "log_sigma": log_sigma, "y": y, "z_hat": self.regress(y),
                 "z_scale": self.z_scale}
 
 
@@ -166,11 +186,12 @@ def augment(x: torch.Tensor, generator: torch.Generator, *, mean: float = 0.5, s
             max_rotation_deg: float = AUGMENT_ROTATION_DEG, max_gain: float = AUGMENT_GAIN, highpassed: bool = False,
             max_blur: float = 0.0) -> torch.Tensor:
     """The paper's augmentation: "a random translation, scaling, and rotation crop on the images" and a
-    random scaling of "the intensity values". x: [N, 1, H, W] normalized as x = (p − mean) / std; each
-    image gets its own affine map (shift as a fraction of the side) and gain on p; outside the image,
-    p = 0. `highpassed`: x is log high-passed (HeadsetEncoder.log_highpass), where a gain on p is
-    nothing (the high-pass takes it out): the gain scales x itself — the log-contrast, which differs
-    between the IR and the visible albedo — and outside the image x = 0, no edge. `max_blur` > 0: then
+    random scaling of "the intensity values". x: [N, C, H, W] normalized as x = (p − mean) / std; each
+    image gets its own affine map (shift as a fraction of the side) and gain on p, the same for its C
+    channels; outside the image, p = 0. `highpassed`: x is log high-passed (HeadsetEncoder.log_highpass),
+    where a gain on p is nothing (the high-pass takes it out): the gain scales x itself — the
+    log-contrast, which differs between the IR and the visible albedo — and outside the image x = 0,
+    no edge. `max_blur` > 0: then
     a Gaussian blur of σ drawn uniformly in [0, max_blur] input pixels per image (how sharp a camera
     sees skin varies: IR light scatters under it, a near-field lens defocuses as the headset moves;
     models/README.md); the random draws are the same as without it up to there."""
@@ -195,14 +216,14 @@ def augment(x: torch.Tensor, generator: torch.Generator, *, mean: float = 0.5, s
 
 
 def random_blur(x: torch.Tensor, max_sigma: float, generator: torch.Generator) -> torch.Tensor:
-    """Each image of x [N, 1, H, W] blurred by a Gaussian of its own σ ~ U(0, max_sigma) pixels
-    (radius ⌈3 max_sigma⌉, zeros beyond the border; σ → 0 leaves the image as it is)."""
-    n = x.shape[0]
+    """Each image of x [N, C, H, W] blurred by a Gaussian of its own σ ~ U(0, max_sigma) pixels, the same
+    for its C channels (radius ⌈3 max_sigma⌉, zeros beyond the border; σ → 0 leaves it as it is)."""
+    n, c = x.shape[:2]
     sigma = (max_sigma * torch.rand(n, generator=generator)).clamp_min(1e-3).to(x.dtype)
     r = max(1, math.ceil(3 * max_sigma))
     t = torch.arange(-r, r + 1, dtype=x.dtype)
     taps = torch.exp(-0.5 * (t[None, :] / sigma[:, None]) ** 2)
-    taps = taps / taps.sum(1, keepdim=True)  # [N, 2r + 1], one separable kernel per image
-    rows = F.conv2d(x.reshape(1, n, *x.shape[2:]), taps.view(n, 1, 1, -1), padding=(0, r), groups=n)
-    both = F.conv2d(rows, taps.view(n, 1, -1, 1), padding=(r, 0), groups=n)
+    taps = (taps / taps.sum(1, keepdim=True)).repeat_interleave(c, 0)  # [N·C, 2r + 1], one kernel per image
+    rows = F.conv2d(x.reshape(1, n * c, *x.shape[2:]), taps.view(n * c, 1, 1, -1), padding=(0, r), groups=n * c)
+    both = F.conv2d(rows, taps.view(n * c, 1, -1, 1), padding=(r, 0), groups=n * c)
     return both.reshape(x.shape)

@@ -227,14 +227,83 @@ def test_translate_writes_the_grid(tmp_path, real_recording, synthetic_recording
         translate(baseline, real_recording, tmp_path / "x.png")
 
 
-def test_lambda_a_weighs_the_a_term(tmp_path, real_recording, synthetic_recording):
-    for lam in (0.1, 5.0):
-        name = f"lam{lam}"
-        train(config(tmp_path, real_recording, synthetic_recording, name, steps=2, lambda_a=lam), progress=False)
+def test_lambda_a_and_lambda_y_weigh_their_terms(tmp_path, real_recording, synthetic_recording):
+    for lam_a, lam_y in ((0.1, 0.1), (5.0, 2.0)):
+        name = f"lam{lam_a}-{lam_y}"
+        train(config(tmp_path, real_recording, synthetic_recording, name, steps=2, lambda_a=lam_a, lambda_y=lam_y),
+              progress=False)
         with open(tmp_path / name / "metrics.csv") as f:
             for row in csv.DictReader(f):
                 H, A, KL = (float(row[k]) for k in ("H", "A", "KL"))
-                assert float(row["loss"]) == pytest.approx(H + lam * A + 0.1 * KL, rel=1e-4)
+                assert float(row["loss"]) == pytest.approx(H + lam_a * A + lam_y * KL, rel=1e-4)
+
+
+def test_cosine_schedule_decays_to_zero_and_resumes_where_it_stopped(tmp_path, monkeypatch, real_recording,
+                                                                     synthetic_recording):
+    import shutil
+    from dataclasses import replace
+
+    import hmdtrack_models.train as train_module
+    from hmdtrack_models.train import learning_rate
+
+    cfg = config(tmp_path, real_recording, synthetic_recording, steps=4, lr=1e-3, lr_schedule="cosine")
+    rates = [learning_rate(cfg, s) for s in range(5)]
+    assert rates[0] == pytest.approx(1e-3) and rates[2] == pytest.approx(5e-4)
+    assert rates[4] == pytest.approx(0, abs=1e-12)
+    assert all(a > b for a, b in zip(rates, rates[1:]))
+    assert learning_rate(replace(cfg, lr_schedule="constant"), 3) == 1e-3
+    # The optimizer runs at the schedule's rate: a run stopped after its step-2 checkpoint and resumed
+    # matches the uninterrupted one (the step-2 checkpoint is kept aside as a crash would leave it).
+    saved = train_module._save
+
+    def keep_step_2(path, model, optimizer, step, config):
+        saved(path, model, optimizer, step, config)
+        if step == 2:
+            (tmp_path / "part").mkdir()
+            shutil.copy(path, tmp_path / "part" / path.name)
+
+    monkeypatch.setattr(train_module, "_save", keep_step_2)
+    whole, _, _ = load_checkpoint(train(cfg, progress=False))
+    monkeypatch.setattr(train_module, "_save", saved)
+    part, _, _ = load_checkpoint(train(replace(cfg, out=str(tmp_path / "part")), resume=True, progress=False))
+    for (name, a), b in zip(whole.state_dict().items(), part.state_dict().values()):
+        torch.testing.assert_close(a, b, msg=name)
+    flat, _, _ = load_checkpoint(train(replace(cfg, out=str(tmp_path / "flat"), lr_schedule="constant"),
+                                       progress=False))
+    assert not torch.equal(flat.A.weight, whole.A.weight)  # the schedule reached the optimizer
+    with pytest.raises(ValueError, match="--lr-schedule must be one of constant, cosine"):
+        train(replace(cfg, lr_schedule="step"), progress=False)
+
+
+def test_decoder_target_highpass_reconstructs_the_log_highpass_before_local_contrast(tmp_path, real_recording,
+                                                                                     synthetic_recording):
+    from dataclasses import replace
+
+    from hmdtrack_models.train import _seen
+    from hmdtrack_models.vae import augment
+
+    cfg = config(tmp_path, real_recording, synthetic_recording, steps=2, augment=False, highpass_sigma=2.0,
+                 contrast_sigma=3.0, decoder_target="highpass")
+    model, _, _ = load_checkpoint(train(cfg, progress=False))
+    x = torch.from_numpy(np.stack([f["inputs"]["mouth"] for f in
+                                   hmdtrack.HeadsetFrames(str(real_recording), cfg.inputs())])[:, None])
+    enc = model.encoder
+    with torch.no_grad():
+        hp = enc.log_highpass(x)
+        inputs, targets = _seen(enc, {"mouth": x}, torch.Generator().manual_seed(0), cfg)
+    torch.testing.assert_close(inputs["mouth"], enc.local_contrast(hp))
+    torch.testing.assert_close(targets["mouth"], hp)
+    # D's target statistics are the high-pass's, the encoder's those of its contrast-normalized input.
+    np.testing.assert_allclose(model.target_mean_mouth[1].numpy(), hp.mean(0).numpy(), atol=1e-5)
+    np.testing.assert_allclose(enc.pixel_mean_mouth[1].numpy(), enc.local_contrast(hp).mean(0).numpy(), atol=1e-5)
+    # Augmented, the target moves with the input: the same warp and gain on both channels.
+    moved_in, moved_target = _seen(enc, {"mouth": x}, torch.Generator().manual_seed(1), replace(cfg, augment=True))
+    assert (moved_target["mouth"] - hp).abs().max() > 0.1
+    again = augment(torch.cat([enc.local_contrast(hp), hp], 1), torch.Generator().manual_seed(1), highpassed=True)
+    torch.testing.assert_close(moved_in["mouth"], again[:, :1])
+    torch.testing.assert_close(moved_target["mouth"], again[:, 1:])
+    with pytest.raises(ValueError, match="--decoder-target highpass needs --contrast-sigma"):
+        train(replace(cfg, contrast_sigma=0.0), progress=False)
 
 
 def test_augmentation_gain_and_blur_are_set_by_the_command_line_and_change_what_training_sees(
@@ -278,9 +347,9 @@ def test_augmentation_ranges_reach_what_training_sees_and_bad_ones_are_refused(t
     # centres), so the ranges, not constants inside augment(), decide what moves.
     still = replace(cfg, augment_shift=0.0, augment_scale=0.0, augment_rotation=0.0, augment_gain=0.0)
     g = torch.Generator().manual_seed(0)
-    torch.testing.assert_close(_seen(encoder, {"mouth": x}, g, still)["mouth"], plain, atol=1e-5, rtol=0)
+    torch.testing.assert_close(_seen(encoder, {"mouth": x}, g, still)[0]["mouth"], plain, atol=1e-5, rtol=0)
     moved = replace(still, augment_rotation=10.0)
-    assert (_seen(encoder, {"mouth": x}, torch.Generator().manual_seed(0), moved)["mouth"] - plain).abs().max() > 0.1
+    assert (_seen(encoder, {"mouth": x}, torch.Generator().manual_seed(0), moved)[0]["mouth"] - plain).abs().max() > 0.1
     for flag, value, message in (("--augment-scale", "1", "--augment-scale must be at least 0 and below 1, got 1"),
                                  ("--augment-shift", "-0.1", "--augment-shift must be at least 0"),
                                  ("--contrast-sigma", "nan", "--contrast-sigma must be at least 0")):

@@ -312,6 +312,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--steps", type=int)
     tr.add_argument("--batch", type=int)
     tr.add_argument("--lr", type=float)
+    tr.add_argument("--lr-schedule", choices=("constant", "cosine"),
+                    help="constant (the default) or decayed along half a cosine to 0 at the last step")
     tr.add_argument("--seed", type=int)
     tr.add_argument("--input-size", type=int)
     tr.add_argument("--base-width", type=int)
@@ -321,12 +323,16 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--checkpoint-every", type=int)
     tr.add_argument("--lambda-a", type=float,
                     help="weight of eq. 9's A term (the paper's 0.1; models/README.md: why the default uses more)")
+    tr.add_argument("--lambda-y", type=float, help="weight of eq. 9's KL term (the paper's 0.1)")
     tr.add_argument("--highpass-sigma", type=float,
                     help="encoder inputs as log intensity minus its Gaussian blur of this many pixels (0: off; "
                          "models/README.md)")
     tr.add_argument("--contrast-sigma", type=float,
                     help="then divide the high-passed input by its local RMS over a Gaussian of this many pixels "
                          "(0: off; needs --highpass-sigma; models/README.md)")
+    tr.add_argument("--decoder-target", choices=("input", "highpass"),
+                    help="what the decoder reconstructs: the encoder's input (the default) or, with "
+                         "--contrast-sigma, the log high-pass before the local contrast normalization")
     tr.add_argument("--augment-gain", type=float, metavar="G",
                     help="augmentation: each image's intensity gain drawn from [1 - G, 1 + G] (with the high-pass: "
                          "its log-contrast)")
