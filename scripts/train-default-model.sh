@@ -48,8 +48,8 @@ rm -rf "$OUT/default" "$OUT/baseline-synthetic-only"
 $HM export "$OUT/vae/checkpoint.pt" --out "$OUT/default" --name default --int8 \
   --calibration-recording "$OUT/data/real10"
 $HM export "$OUT/baseline/checkpoint.pt" --out "$OUT/baseline-synthetic-only" --name baseline-synthetic-only
-for k in "" $MORE_EVAL; do
-  $HM eval --model "$OUT/default" --model "$OUT/baseline-synthetic-only" --int8 --recording "$OUT/data/eval-real$k" \
-    --json
-done
+# One JSON object: each evaluation recording's report and each model's scores averaged over the five.
+# shellcheck disable=SC2046
+$HM eval --model "$OUT/default" --model "$OUT/baseline-synthetic-only" --int8 --json \
+  --recording $(for k in "" $MORE_EVAL; do printf '%s ' "$OUT/data/eval-real$k"; done)
 echo "total: $(( $(date +%s) - start )) s" >&2

@@ -42,3 +42,18 @@ def evaluate(models: list[str], recording: str, int8: bool = False) -> dict:
         out["models"].append({"path": path, "name": tracker.model_name, "trained": tracker.model_trained,
                               "encoder": "int8" if quantized else "float", **scores(truth[idx[ok]], pred)})
     return out
+
+
+def evaluate_recordings(models: list[str], recordings: list[str], int8: bool = False) -> dict:
+    """`evaluate` on each recording, and each model's scores averaged over them: one person and one
+    session decide little (models/README.md). {"recordings": [evaluate's report per recording],
+    "frames": their sum, "models": [{path, name, trained, encoder, the means of nmse, r2 and
+    per_dim_r2_median, "r2_by_recording"}]}, the models in evaluate's order."""
+    reports = [evaluate(models, r, int8) for r in recordings]
+    means = []
+    for k, first in enumerate(reports[0]["models"]):
+        runs = [rep["models"][k] for rep in reports]
+        means.append({**{key: first[key] for key in ("path", "name", "trained", "encoder")},
+                      **{key: float(np.mean([m[key] for m in runs])) for key in ("nmse", "r2", "per_dim_r2_median")},
+                      "r2_by_recording": [m["r2"] for m in runs]})
+    return {"recordings": reports, "frames": sum(rep["frames"] for rep in reports), "models": means}

@@ -84,7 +84,7 @@ def build_model(config: TrainConfig) -> TrackingVAE:
                              highpass_sigma=config.highpass_sigma, contrast_sigma=config.contrast_sigma,
                              input_normalization=(NORMALIZATION["mean"], NORMALIZATION["std"]))
     decoder = HeadsetDecoder(sizes, base_width=config.decoder_width, kernel_size=4)
-    return TrackingVAE(encoder, decoder, config.z_dim)
+    return TrackingVAE(encoder, decoder, config.z_dim, separate_targets=config.decoder_target == "highpass")
 
 
 def _distributed(device: str) -> tuple[int, int]:

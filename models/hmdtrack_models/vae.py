@@ -101,15 +101,16 @@ class TrackingVAE(nn.Module):
     standardized images (`out["H"]`), the target of eq. 9's image term.
     """
 
-    def __init__(self, encoder: HeadsetEncoder, decoder: HeadsetDecoder, z_dim: int = 256):
+    def __init__(self, encoder: HeadsetEncoder, decoder: HeadsetDecoder, z_dim: int = 256,
+                 separate_targets: bool = False):
         super().__init__()
         self.encoder, self.decoder = encoder, decoder
         self.A = nn.Linear(encoder.latent_dim, z_dim)
         self.register_buffer("z_mean", torch.zeros(z_dim))
         self.register_buffer("z_scale", torch.ones(z_dim))
-        # Per-pixel statistics of D's targets when they are not the encoder's inputs (training's
-        # `decoder_target`: the log high-pass before local contrast normalization), as the encoder's.
-        for role in ROLES:
+        # `separate_targets`: D's targets are not the encoder's inputs (training's `decoder_target`: the
+        # log high-pass before local contrast normalization) and have per-pixel statistics of their own.
+        for role in ROLES if separate_targets else ():
             shape = (len(MODALITIES), 1, *encoder.input_sizes[role])
             self.register_buffer(f"target_mean_{role}", torch.zeros(shape))
             self.register_buffer(f"target_spread_{role}", torch.ones(shape))

@@ -184,6 +184,27 @@ def test_eval_json_through_the_runtime(real_recording, default_model):
     assert m["nmse"] >= 0 and m["r2"] <= 1 and np.isfinite(m["per_dim_r2_median"])
 
 
+def test_eval_over_several_recordings_averages_each_models_scores(real_recording, synthetic_recording,
+                                                                   default_model):
+    def run(*recordings):
+        p = subprocess.run([sys.executable, "-m", "hmdtrack", "eval", "--model", str(default_model), "--int8",
+                            "--recording", *map(str, recordings), "--json"], capture_output=True, text=True,
+                           timeout=300)
+        assert p.returncode == 0, p.stderr
+        return json.loads(p.stdout)
+
+    alone = [run(r) for r in (real_recording, synthetic_recording)]
+    both = run(real_recording, synthetic_recording)
+    assert [r["recording"] for r in both["recordings"]] == [str(real_recording), str(synthetic_recording)]
+    assert both["frames"] == sum(a["frames"] for a in alone)
+    assert [m["encoder"] for m in both["models"]] == ["float", "int8"]
+    for k, m in enumerate(both["models"]):
+        per = [a["models"][k] for a in alone]
+        assert m["r2_by_recording"] == pytest.approx([p["r2"] for p in per], abs=1e-12)
+        for key in ("nmse", "r2", "per_dim_r2_median"):
+            assert m[key] == pytest.approx(np.mean([p[key] for p in per]), abs=1e-12)
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -171,14 +171,24 @@ def _train(args: argparse.Namespace) -> int:
 def _eval(args: argparse.Namespace) -> int:
     import json
 
-    from hmdtrack_models.evaluate import evaluate
+    from hmdtrack_models.evaluate import evaluate, evaluate_recordings
 
-    report = evaluate([str(m) for m in args.model], str(args.recording), int8=args.int8)
+    models, recordings = [str(m) for m in args.model], [str(r) for r in args.recording]
+    if len(recordings) == 1:
+        report = evaluate(models, recordings[0], int8=args.int8)
+        reports = [report]
+    else:
+        report = evaluate_recordings(models, recordings, int8=args.int8)
+        reports = report["recordings"]
     if args.json:
         print(json.dumps(report))
-    else:
-        print(f"{report['recording']} ({report['domain']}): {report['frames']} frames")
-        for m in report["models"]:
+        return 0
+    sections = [(f"{rep['recording']} ({rep['domain']}): {rep['frames']} frames", rep) for rep in reports]
+    if len(reports) > 1:
+        sections.append((f"mean over {len(reports)} recordings ({report['frames']} frames)", report))
+    for title, rep in sections:
+        print(title)
+        for m in rep["models"]:
             print(f"  {m['path']} ({m['encoder']}): r2 {m['r2']:.4f}  nmse {m['nmse']:.4f}  "
                   f"per-dim r2 median {m['per_dim_r2_median']:.4f}")
     return 0
@@ -353,7 +363,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("eval", help="z of model packages against ground truth, through the C++ runtime")
     ev.add_argument("--model", type=Path, action="append", required=True, help="model package (repeatable)")
-    ev.add_argument("--recording", type=Path, required=True, help="a recording with groundtruth/z.csv")
+    ev.add_argument("--recording", type=Path, nargs="+", required=True,
+                    help="recordings with groundtruth/z.csv; with several, each model's scores are also averaged "
+                         "over them")
     ev.add_argument("--int8", action="store_true", help="also score the int8 encoder of packages that have one")
     ev.add_argument("--json", action="store_true", help="one JSON object on stdout")
     ev.set_defaults(func=_eval)
