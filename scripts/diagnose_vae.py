@@ -10,7 +10,11 @@ other modality — a diagnosis the simulator allows, never training data), in Py
 - r2 with each recording's mean code replaced by the training synthetic frames' mean (`--train-synthetic`):
   what a per-session offset in mu_y costs;
 - the within-session oracle: a ridge regression mu_y → z fit on the first half of each recording and
-  scored on its second half: how much of z is linearly in mu_y at all, aligned or not.
+  scored on its second half: how much of z is linearly in mu_y at all, aligned or not;
+- with `--train-synthetic`, where z's error comes from: the 15 facial parameters (expression.csv)
+  predicted from mu_y by a ridge regression fit on those training frames, their r2 on each recording,
+  and z's r2 when one parameter at a time is the predicted one and the rest are true (through the
+  simulator's avatar map): 1 minus it is about what that parameter's error costs.
 
   hmdtrack simulate --out EVAL_SYN --domain synthetic --seed 3000 --identity 9 --frames 600 --fps 15 --size 128x128
   .venv/bin/python scripts/diagnose_vae.py CHECKPOINT --real EVAL_REAL --synthetic EVAL_SYN [--train-synthetic S ...]
@@ -19,11 +23,14 @@ other modality — a diagnosis the simulator allows, never training data), in Py
 import argparse
 import json
 
+import hmdtrack
 import numpy as np
 import torch
 from hmdtrack_models.data import load_recordings, match_groundtruth
 from hmdtrack_models.encoder import ROLES
 from hmdtrack_models.evaluate import scores
+from hmdtrack_models.sim.avatar import AvatarCode
+from hmdtrack_models.sim.expression import NAMES
 from hmdtrack_models.train import load_checkpoint
 
 RIDGE = 10.0  # the oracle's penalty: 300 frames against 257 unknowns per z dimension need one
@@ -34,7 +41,8 @@ def main() -> None:
     ap.add_argument("checkpoint")
     ap.add_argument("--real", required=True)
     ap.add_argument("--synthetic", required=True, help="the real recording's synthetic twin")
-    ap.add_argument("--train-synthetic", nargs="*", default=[], help="training synthetic recordings (for the mean)")
+    ap.add_argument("--train-synthetic", nargs="*", default=[],
+                    help="training synthetic recordings (for the mean code and the facial parameters' regression)")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -47,6 +55,12 @@ def main() -> None:
                                   R=torch.full((len(frames),), float(real)))
         return frames, mu.double().numpy()
 
+    def expression(path: str, frames) -> np.ndarray:
+        """The facial parameters s_t of each frame (NaN where none is within 4 ms)."""
+        _, truth_t, truth = hmdtrack.RecordingReader(path).read_groundtruth("expression")
+        idx = match_groundtruth(frames.timestamps, truth_t, 4_000_000)
+        return np.where((idx >= 0)[:, None], truth[np.maximum(idx, 0)], np.nan)
+
     def r2(z: np.ndarray, y: np.ndarray) -> float:
         with torch.no_grad():
             zp = model.regress(torch.from_numpy(y).float()).double().numpy()
@@ -54,9 +68,15 @@ def main() -> None:
 
     out = {"checkpoint": args.checkpoint, "step": step}
     codes = {}
-    train_mean = None
+    train_mean = W_s = None
     if args.train_synthetic:
-        train_mean = np.concatenate([encode(p, False)[1] for p in args.train_synthetic]).mean(axis=0)
+        encoded = [(p, *encode(p, False)) for p in args.train_synthetic]
+        y_train = np.concatenate([y for _, _, y in encoded])
+        s_train = np.concatenate([expression(p, f) for p, f, _ in encoded])
+        train_mean = y_train.mean(axis=0)
+        ok = np.isfinite(s_train).all(axis=1)
+        X = np.hstack([y_train[ok], np.ones((ok.sum(), 1))])
+        W_s = np.linalg.solve(X.T @ X + np.eye(X.shape[1]), X.T @ s_train[ok])  # thousands of frames: a light ridge
     for name, path, real in (("real", args.real, True), ("synthetic", args.synthetic, False)):
         frames, y = encode(path, real)
         ok = np.isfinite(frames.z).all(axis=1)
@@ -65,6 +85,9 @@ def main() -> None:
         out[f"{name}_r2"] = r2(z, y)
         if train_mean is not None:
             out[f"{name}_r2_centered"] = r2(z, y - y.mean(axis=0) + train_mean)
+            s_true = expression(path, frames)[ok]
+            s_pred = np.hstack([y, np.ones((len(y), 1))]) @ W_s
+            out[f"{name}_parameter_r2"], out[f"{name}_z_r2_one_parameter_predicted"] = parameter_scores(s_true, s_pred)
         half = len(y) // 2
         X = np.hstack([y, np.ones((len(y), 1))])
         W = np.linalg.solve(X[:half].T @ X[:half] + RIDGE * np.eye(X.shape[1]), X[:half].T @ z[:half])
@@ -79,6 +102,22 @@ def main() -> None:
     out["paired_frames"] = int(keep.sum())
     out["paired_correlation"] = round(float(np.mean(corr)), 3) if corr else None
     print(json.dumps(out))
+
+
+def parameter_scores(s_true: np.ndarray, s_pred: np.ndarray) -> tuple[dict, dict]:
+    """Per facial parameter: r2 of its prediction (None where it does not vary in the recording), and z's
+    r2 (the avatar map's) with that parameter predicted and the others true."""
+    avatar = AvatarCode()
+    z = avatar(s_true)
+    var = s_true.var(axis=0)
+    param, z_one = {}, {}
+    for j, name in enumerate(NAMES):
+        err = ((s_pred[:, j] - s_true[:, j]) ** 2).mean()
+        param[name] = round(float(1 - err / var[j]), 3) if var[j] > 1e-9 else None
+        s = s_true.copy()
+        s[:, j] = np.clip(s_pred[:, j], avatar.low[j], avatar.high[j])
+        z_one[name] = round(scores(z, avatar(s))["r2"], 3)
+    return param, z_one
 
 
 if __name__ == "__main__":
