@@ -22,7 +22,7 @@ CONV_LAYERS = 8
 LEAKINESS = 0.2
 MODALITIES = ("synthetic", "real")  # the conditioning variable R of §5.1: 0 synthetic, 1 real
 PIXEL_STD_FLOOR = 0.1  # in normalized input units (≈ 13 DN of 255): a pixel that hardly varies is not amplified
-LOG_FLOOR = 0.02  # added to intensities in [0, 1] before the logarithm: dark pixels' noise is not amplified
+LOG_FLOOR = 0.02  # default: added to intensities in [0, 1] before the log, so that dark pixels' noise is tamed
 CONTRAST_FLOOR = 0.03  # log units: local contrast normalization does not amplify a region flatter than this
 
 
@@ -126,7 +126,8 @@ class HeadsetEncoder(nn.Module):
 
     def __init__(self, input_sizes: dict[str, tuple[int, int]] | None = None, base_width: int = 64,
                  latent_dim: int = 256, kernel_size: int = 4, highpass_sigma: float = 0.0,
-                 contrast_sigma: float = 0.0, input_normalization: tuple[float, float] = (0.5, 0.5)):
+                 contrast_sigma: float = 0.0, input_normalization: tuple[float, float] = (0.5, 0.5),
+                 log_floor: float = LOG_FLOOR):
         super().__init__()
         input_sizes = input_sizes or {role: (256, 256) for role in ROLES}
         if set(input_sizes) != set(ROLES):
@@ -137,6 +138,9 @@ class HeadsetEncoder(nn.Module):
         self.latent_dim = latent_dim
         self.highpass_sigma = float(highpass_sigma)
         self.contrast_sigma = float(contrast_sigma)
+        self.log_floor = float(log_floor)
+        if not self.log_floor > 0:
+            raise ValueError(f"log_floor must be positive, got {log_floor}")
         self.input_normalization = (float(input_normalization[0]), float(input_normalization[1]))
         if self.contrast_sigma > 0 and self.highpass_sigma <= 0:
             raise ValueError("contrast_sigma needs highpass_sigma: local contrast is that of the log high-pass")
@@ -193,14 +197,14 @@ class HeadsetEncoder(nn.Module):
         return role
 
     def log_highpass(self, x: torch.Tensor, role: str | None = None) -> torch.Tensor:
-        """log(I + 0.02) minus its Gaussian blur (reflected at the borders), I the intensity in [0, 1]
+        """log(I + log_floor) minus its Gaussian blur (reflected at the borders), I the intensity in [0, 1]
         the normalized input x [N, 1, H, W] stands for; x itself when highpass_sigma is 0. `role` picks
         the blur matrices of that role's input size (any role, when all have x's size)."""
         if self.highpass_sigma <= 0:
             return x
         role = self._role_of(x, role, "log_highpass")
         mean, std = self.input_normalization
-        L = torch.log(torch.clamp(x * std + mean, min=0.0) + LOG_FLOOR)
+        L = torch.log(torch.clamp(x * std + mean, min=0.0) + self.log_floor)
         blurred = getattr(self, f"blur_rows_{role}") @ L @ getattr(self, f"blur_cols_{role}")
         return L - blurred
 
@@ -244,4 +248,5 @@ class HeadsetEncoder(nn.Module):
     def config(self) -> dict:
         return {"input_sizes": {r: list(s) for r, s in self.input_sizes.items()}, "base_width": self.base_width,
                 "latent_dim": self.latent_dim, "kernel_size": self.kernel_size, "highpass_sigma": self.highpass_sigma,
-                "contrast_sigma": self.contrast_sigma, "input_normalization": list(self.input_normalization)}
+                "contrast_sigma": self.contrast_sigma, "input_normalization": list(self.input_normalization),
+                "log_floor": self.log_floor}

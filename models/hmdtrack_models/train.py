@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from .data import ROLES, FrameSet, load_recordings
-from .encoder import HeadsetEncoder, pixel_statistics
+from .encoder import LOG_FLOOR, HeadsetEncoder, pixel_statistics
 from .vae import (
     AUGMENT_GAIN,
     AUGMENT_ROTATION_DEG,
@@ -35,6 +35,7 @@ from .vae import (
     TrackingVAE,
     augment,
     loss_eq9,
+    sensor_noise,
 )
 
 CHECKPOINT = "checkpoint.pt"
@@ -69,6 +70,8 @@ class TrainConfig:
     decoder_target: str = "input"  # what D reconstructs: the encoder's input, or "highpass": the log high-pass
     augment_gain: float = AUGMENT_GAIN  # augmentation: intensity (log-contrast, high-passed) gain in 1 ± this
     augment_blur: float = 0.0  # augmentation: a Gaussian blur of σ ~ U(0, this) input pixels per image
+    augment_noise: float = 0.0  # augmentation: the sensor's noise times k ~ U(0, this) per image (vae.sensor_noise)
+    log_floor: float = LOG_FLOOR  # HeadsetEncoder.log_highpass: log(I + this)
     augment_shift: float = AUGMENT_SHIFT  # augmentation: translation in ± this fraction of the image's side
     augment_scale: float = AUGMENT_SCALE  # augmentation: scale in 1 ± this
     augment_rotation: float = AUGMENT_ROTATION_DEG  # augmentation: rotation in ± this many degrees
@@ -82,7 +85,8 @@ def build_model(config: TrainConfig) -> TrackingVAE:
     sizes = {r: (config.input_size, config.input_size) for r in ROLES}
     encoder = HeadsetEncoder(sizes, base_width=config.base_width, kernel_size=config.kernel_size,
                              highpass_sigma=config.highpass_sigma, contrast_sigma=config.contrast_sigma,
-                             input_normalization=(NORMALIZATION["mean"], NORMALIZATION["std"]))
+                             input_normalization=(NORMALIZATION["mean"], NORMALIZATION["std"]),
+                             log_floor=config.log_floor)
     decoder = HeadsetDecoder(sizes, base_width=config.decoder_width, kernel_size=4)
     return TrackingVAE(encoder, decoder, config.z_dim, separate_targets=config.decoder_target == "highpass")
 
@@ -104,10 +108,13 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     ranges = (("augment-shift", config.augment_shift, 0.5), ("augment-scale", config.augment_scale, 1.0),
               ("augment-gain", config.augment_gain, 1.0), ("augment-rotation", config.augment_rotation, 180.0),
               ("augment-blur", config.augment_blur, math.inf), ("contrast-sigma", config.contrast_sigma, math.inf),
-              ("highpass-sigma", config.highpass_sigma, math.inf), ("lambda-y", config.lambda_y, math.inf))
+              ("highpass-sigma", config.highpass_sigma, math.inf), ("lambda-y", config.lambda_y, math.inf),
+              ("augment-noise", config.augment_noise, math.inf))
     for name, value, top in ranges:
         if not 0 <= value < top:
             raise ValueError(f"train: --{name} must be at least 0 and below {top:g}, got {value:g}")
+    if not config.log_floor > 0:
+        raise ValueError(f"train: --log-floor must be positive, got {config.log_floor:g}")
     if config.decoder_target not in DECODER_TARGETS:
         raise ValueError(f"train: --decoder-target must be one of {', '.join(DECODER_TARGETS)}, "
                          f"got {config.decoder_target!r}")
@@ -263,6 +270,8 @@ def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainCon
     two = config.decoder_target == "highpass"
     X = {}
     for r, x in H.items():
+        if config.augment and config.augment_noise > 0:  # on the intensities, before the log
+            x = sensor_noise(x, config.augment_noise, g, mean=NORMALIZATION["mean"], std=NORMALIZATION["std"])
         hp = encoder.log_highpass(x, r)
         X[r] = torch.cat([encoder.local_contrast(hp, r), hp], dim=1) if two else encoder.local_contrast(hp, r)
     if config.augment:

@@ -216,6 +216,26 @@ def augment(x: torch.Tensor, generator: torch.Generator, *, mean: float = 0.5, s
     return (gain * (warped * std + mean) - mean) / std
 
 
+# The headset sensor's noise in intensity units (p in [0, 1] of 255 DN): shot noise of variance
+# 0.6 DN per DN of signal and a read noise of 2.5 DN (docs/simulator.md; for a real camera, what its
+# photon-transfer measurement gives).
+SENSOR_SHOT_GAIN, SENSOR_READ_NOISE = 0.6 / 255, 2.5 / 255
+
+
+def sensor_noise(x: torch.Tensor, max_k: float, generator: torch.Generator, *, mean: float = 0.5,
+                 std: float = 0.5) -> torch.Tensor:
+    """x [N, C, H, W] (normalized, x = (p − mean) / std) with the headset sensor's noise added on p:
+    variance k (0.6/255 · p + (2.5/255)²), k ~ U(0, max_k) per image — max_k = 1 adds up to the noise
+    a real frame has already. The encoder is to read the face, not the noise: without it, the sensor's
+    own noise level moved a trained encoder's mu_y on real frames by 0.95 of its spread across frames
+    (models/README.md)."""
+    p = torch.clamp(x * std + mean, 0.0, 1.0)
+    k = max_k * torch.rand(x.shape[0], generator=generator).to(x.dtype).view(-1, 1, 1, 1)
+    sd = torch.sqrt(k * (SENSOR_SHOT_GAIN * p + SENSOR_READ_NOISE ** 2))
+    noisy = torch.clamp(p + sd * torch.randn(x.shape, generator=generator, dtype=x.dtype), 0.0, 1.0)
+    return (noisy - mean) / std
+
+
 def random_blur(x: torch.Tensor, max_sigma: float, generator: torch.Generator) -> torch.Tensor:
     """Each image of x [N, C, H, W] blurred by a Gaussian of its own σ ~ U(0, max_sigma) pixels, the same
     for its C channels (radius ⌈3 max_sigma⌉, zeros beyond the border; σ → 0 leaves it as it is)."""

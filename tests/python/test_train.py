@@ -359,6 +359,7 @@ def test_augmentation_ranges_reach_what_training_sees_and_bad_ones_are_refused(t
     from dataclasses import replace
 
     from hmdtrack_models.train import _seen, build_model
+    from hmdtrack_models.vae import sensor_noise
 
     cfg = config(tmp_path, real_recording, synthetic_recording, highpass_sigma=2.0)
     encoder = build_model(cfg).encoder
@@ -371,6 +372,11 @@ def test_augmentation_ranges_reach_what_training_sees_and_bad_ones_are_refused(t
     torch.testing.assert_close(_seen(encoder, {"mouth": x}, g, still)[0]["mouth"], plain, atol=1e-5, rtol=0)
     moved = replace(still, augment_rotation=10.0)
     assert (_seen(encoder, {"mouth": x}, torch.Generator().manual_seed(0), moved)[0]["mouth"] - plain).abs().max() > 0.1
+    # The sensor's noise goes on the intensities, before the input transform (the log high-pass).
+    noisy = _seen(encoder, {"mouth": x}, torch.Generator().manual_seed(4), replace(still, augment_noise=1.0))[0]
+    want = encoder.input_transform(sensor_noise(x, 1.0, torch.Generator().manual_seed(4)))
+    torch.testing.assert_close(noisy["mouth"], want, atol=1e-5, rtol=0)
+    assert (noisy["mouth"] - plain).abs().max() > 0.01
     for flag, value, message in (("--augment-scale", "1", "--augment-scale must be at least 0 and below 1, got 1"),
                                  ("--augment-shift", "-0.1", "--augment-shift must be at least 0"),
                                  ("--contrast-sigma", "nan", "--contrast-sigma must be at least 0")):

@@ -16,6 +16,7 @@ from hmdtrack_models.vae import (  # noqa: E402
     decoder_channels,
     loss_eq9,
     random_blur,
+    sensor_noise,
 )
 
 SMALL = {"mouth": (32, 48), "eye_left": (32, 32), "eye_right": (32, 32)}
@@ -209,6 +210,17 @@ def test_log_highpass_against_opencv_and_what_it_takes_out():
     raw_change = np.linalg.norm(lit - x) / np.linalg.norm(x)  # 1.6
     seen_change = np.linalg.norm(got_lit - got) / np.linalg.norm(got)  # 0.22
     assert seen_change < raw_change / 5
+    # Another log floor: log(I + 0.1), the config says so (a package rebuilds the same encoder).
+    floored = HeadsetEncoder({r: (32, 32) for r in ROLES}, base_width=4, kernel_size=3, highpass_sigma=2.5,
+                             log_floor=0.1)
+    with torch.no_grad():
+        got_floor = floored.log_highpass(torch.from_numpy(x.astype(np.float32))[None, None])[0, 0].numpy()
+    L = np.log(reflectance + 0.1)
+    want = L - cv2.GaussianBlur(L, (2 * 8 + 1, 2 * 8 + 1), 2.5, borderType=cv2.BORDER_REFLECT_101)
+    np.testing.assert_allclose(got_floor, want, atol=1e-5)
+    assert floored.config()["log_floor"] == 0.1 and HeadsetEncoder(**floored.config()).log_floor == 0.1
+    with pytest.raises(ValueError, match="log_floor must be positive"):
+        HeadsetEncoder({r: (32, 32) for r in ROLES}, base_width=4, kernel_size=3, highpass_sigma=2.5, log_floor=0)
     # Off, it is the identity; a blur wider than the input is refused.
     plain = HeadsetEncoder({r: (32, 32) for r in ROLES}, base_width=4, kernel_size=3)
     t = torch.from_numpy(x.astype(np.float32))[None, None]
@@ -248,3 +260,20 @@ def test_local_contrast_against_opencv_and_what_it_equalizes():
     assert np.abs(seen(1.0)).max() < 1e-5
     with pytest.raises(ValueError, match="contrast_sigma needs highpass_sigma"):
         HeadsetEncoder({r: (32, 32) for r in ROLES}, base_width=4, kernel_size=3, contrast_sigma=3.0)
+
+
+def test_sensor_noise_has_the_sensors_variance_scaled_per_image():
+    # Flat images at two intensities: each image's noise variance over its pixels is k (0.6/255 p +
+    # (2.5/255)^2) with k ~ U(0, 2): its mean over many images is the sensor's own variance.
+    n, side = 400, 64
+    for p in (0.05, 0.6):
+        x = torch.full((n, 1, side, side), (p - 0.5) / 0.5)
+        noisy = sensor_noise(x, 2.0, torch.Generator().manual_seed(int(p * 100)))
+        per_image = ((noisy - x) * 0.5).var(dim=(1, 2, 3)) / (0.6 / 255 * p + (2.5 / 255) ** 2)
+        assert float(per_image.mean()) == pytest.approx(1.0, rel=0.1)  # E[k] = 1; 400 draws: ±3 %
+        # k spans [0, 2] (a variance over 4,096 pixels is within ±7 %, 3σ)
+        assert float(per_image.min()) < 0.1 and 1.8 < float(per_image.max()) < 2.2
+    # Intensities stay in [0, 1]; k = 0 leaves the image as it is.
+    x = torch.full((4, 1, 8, 8), 1.0)
+    assert float(sensor_noise(x, 2.0, torch.Generator().manual_seed(0)).max()) <= 1.0
+    torch.testing.assert_close(sensor_noise(x, 0.0, torch.Generator().manual_seed(0)), x)

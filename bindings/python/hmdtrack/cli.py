@@ -349,6 +349,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--augment-blur", type=float, metavar="SIGMA",
                     help="augmentation: blur each image by a Gaussian of sigma drawn from [0, SIGMA] input pixels "
                          "(0: off; models/README.md)")
+    tr.add_argument("--augment-noise", type=float, metavar="K",
+                    help="augmentation: add the headset sensor's noise times k drawn from [0, K] to each image "
+                         "(0: off; 1: up to the noise a real frame has; models/README.md)")
+    tr.add_argument("--log-floor", type=float, help="the log high-pass takes log(I + this), I in [0, 1] "
+                                                     "(default 0.02; larger: dark pixels' noise amplified less)")
     tr.add_argument("--augment-shift", type=float, metavar="F",
                     help="augmentation: translate each image by up to F of its side in x and y")
     tr.add_argument("--augment-scale", type=float, metavar="S",
