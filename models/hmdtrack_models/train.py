@@ -34,6 +34,7 @@ from .vae import (
     HeadsetDecoder,
     TrackingVAE,
     augment,
+    gaussian_blur,
     loss_eq9,
     sensor_noise,
 )
@@ -68,6 +69,7 @@ class TrainConfig:
     highpass_sigma: float = 0.0  # HeadsetEncoder.log_highpass's blur in input pixels (0: none)
     contrast_sigma: float = 0.0  # HeadsetEncoder.local_contrast's blur in input pixels (0: none)
     decoder_target: str = "input"  # what D reconstructs: the encoder's input, or "highpass": the log high-pass
+    decoder_blur: float = 0.0  # D reconstructs its target blurred by a Gaussian of this many pixels (0: none)
     augment_gain: float = AUGMENT_GAIN  # augmentation: intensity (log-contrast, high-passed) gain in 1 ± this
     augment_blur: float = 0.0  # augmentation: a Gaussian blur of σ ~ U(0, this) input pixels per image
     augment_noise: float = 0.0  # augmentation: the sensor's noise times k ~ U(0, this) per image (vae.sensor_noise)
@@ -88,7 +90,8 @@ def build_model(config: TrainConfig) -> TrackingVAE:
                              input_normalization=(NORMALIZATION["mean"], NORMALIZATION["std"]),
                              log_floor=config.log_floor)
     decoder = HeadsetDecoder(sizes, base_width=config.decoder_width, kernel_size=4)
-    return TrackingVAE(encoder, decoder, config.z_dim, separate_targets=config.decoder_target == "highpass")
+    return TrackingVAE(encoder, decoder, config.z_dim,
+                       separate_targets=config.decoder_target == "highpass" or config.decoder_blur > 0)
 
 
 def _distributed(device: str) -> tuple[int, int]:
@@ -109,7 +112,8 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
               ("augment-gain", config.augment_gain, 1.0), ("augment-rotation", config.augment_rotation, 180.0),
               ("augment-blur", config.augment_blur, math.inf), ("contrast-sigma", config.contrast_sigma, math.inf),
               ("highpass-sigma", config.highpass_sigma, math.inf), ("lambda-y", config.lambda_y, math.inf),
-              ("augment-noise", config.augment_noise, math.inf))
+              ("augment-noise", config.augment_noise, math.inf),
+              ("decoder-blur", config.decoder_blur, math.inf))
     for name, value, top in ranges:
         if not 0 <= value < top:
             raise ValueError(f"train: --{name} must be at least 0 and below {top:g}, got {value:g}")
@@ -266,7 +270,9 @@ def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainCon
     the moved image's border is no edge and the gain acts on the log-contrast, which a gain on the
     intensity would not change. Returns (inputs, D's targets): with `decoder_target` "highpass" the
     targets are the log high-passed images before the local contrast normalization, moved with them
-    (two channels of one augmentation); otherwise None, D reconstructs the inputs."""
+    (two channels of one augmentation); otherwise None, D reconstructs the inputs. With `decoder_blur`
+    the targets are blurred: the sensor's noise is white, and a decoder asked to reconstruct it makes
+    y encode it (models/README.md, session 7)."""
     two = config.decoder_target == "highpass"
     X = {}
     for r, x in H.items():
@@ -279,9 +285,10 @@ def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainCon
                         max_blur=config.augment_blur, max_shift=config.augment_shift,
                         max_scale=config.augment_scale, max_rotation_deg=config.augment_rotation)
              for r, x in X.items()}
-    if two:
-        return {r: x[:, :1] for r, x in X.items()}, {r: x[:, 1:] for r, x in X.items()}
-    return X, None
+    inputs, targets = ({r: x[:, :1] for r, x in X.items()}, {r: x[:, 1:] for r, x in X.items()}) if two else (X, None)
+    if config.decoder_blur > 0:
+        targets = {r: gaussian_blur(x, config.decoder_blur) for r, x in (targets or inputs).items()}
+    return inputs, targets
 
 
 def _batch(data: FrameSet, syn_idx, real_idx, config: TrainConfig, g: torch.Generator) -> dict:

@@ -18,7 +18,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .encoder import CONV_LAYERS, LEAKINESS, MODALITIES, ROLES, HeadsetEncoder
+from .encoder import CONV_LAYERS, LEAKINESS, MODALITIES, ROLES, HeadsetEncoder, gaussian_taps
 
 # eq. 9: λ_H ‖H − Ĥ‖² + λ_A ‖z − A y‖² + λ_Y KL
 LAMBDA_H, LAMBDA_A, LAMBDA_Y = 1.0, 0.1, 0.1
@@ -234,6 +234,15 @@ def sensor_noise(x: torch.Tensor, max_k: float, generator: torch.Generator, *, m
     sd = torch.sqrt(k * (SENSOR_SHOT_GAIN * p + SENSOR_READ_NOISE ** 2))
     noisy = torch.clamp(p + sd * torch.randn(x.shape, generator=generator, dtype=x.dtype), 0.0, 1.0)
     return (noisy - mean) / std
+
+
+def gaussian_blur(x: torch.Tensor, sigma: float) -> torch.Tensor:
+    """x [N, C, H, W] blurred by a Gaussian of `sigma` pixels (radius ⌈3 sigma⌉, mirrored at the borders
+    without repeating the edge: OpenCV's BORDER_REFLECT_101)."""
+    taps = torch.from_numpy(gaussian_taps(sigma)).to(x.dtype)
+    r, c = len(taps) // 2, x.shape[1]
+    rows = F.conv2d(F.pad(x, (r, r, 0, 0), mode="reflect"), taps.view(1, 1, 1, -1).repeat(c, 1, 1, 1), groups=c)
+    return F.conv2d(F.pad(rows, (0, 0, r, r), mode="reflect"), taps.view(1, 1, -1, 1).repeat(c, 1, 1, 1), groups=c)
 
 
 def random_blur(x: torch.Tensor, max_sigma: float, generator: torch.Generator) -> torch.Tensor:

@@ -327,6 +327,25 @@ def test_decoder_target_highpass_reconstructs_the_log_highpass_before_local_cont
         train(replace(cfg, contrast_sigma=0.0), progress=False)
 
 
+def test_decoder_blur_blurs_what_the_decoder_reconstructs(tmp_path, real_recording, synthetic_recording):
+    from hmdtrack_models.train import _seen
+    from hmdtrack_models.vae import gaussian_blur
+
+    cfg = config(tmp_path, real_recording, synthetic_recording, steps=2, augment=False, highpass_sigma=2.0,
+                 decoder_blur=1.5)
+    model, _, _ = load_checkpoint(train(cfg, progress=False))
+    x = torch.from_numpy(np.stack([f["inputs"]["mouth"] for f in
+                                   hmdtrack.HeadsetFrames(str(real_recording), cfg.inputs())])[:, None])
+    with torch.no_grad():
+        inputs, targets = _seen(model.encoder, {"mouth": x}, torch.Generator().manual_seed(0), cfg)
+        hp = model.encoder.log_highpass(x)
+    torch.testing.assert_close(inputs["mouth"], hp)
+    torch.testing.assert_close(targets["mouth"], gaussian_blur(hp, 1.5))
+    np.testing.assert_allclose(model.target_mean_mouth[1].numpy(), gaussian_blur(hp, 1.5).mean(0).numpy(), atol=1e-5)
+    # The blur takes white noise down: the targets' spread is below the inputs' where the sensor's noise is.
+    assert float(model.target_spread_mouth[1].mean()) < float(model.encoder.pixel_spread_mouth[1].mean())
+
+
 def test_augmentation_gain_and_blur_are_set_by_the_command_line_and_change_what_training_sees(
         tmp_path, real_recording, synthetic_recording):
     import json

@@ -14,6 +14,7 @@ from hmdtrack_models.vae import (  # noqa: E402
     TrackingVAE,
     augment,
     decoder_channels,
+    gaussian_blur,
     loss_eq9,
     random_blur,
     sensor_noise,
@@ -277,3 +278,14 @@ def test_sensor_noise_has_the_sensors_variance_scaled_per_image():
     x = torch.full((4, 1, 8, 8), 1.0)
     assert float(sensor_noise(x, 2.0, torch.Generator().manual_seed(0)).max()) <= 1.0
     torch.testing.assert_close(sensor_noise(x, 0.0, torch.Generator().manual_seed(0)), x)
+
+
+def test_gaussian_blur_matches_opencv_per_channel():
+    import cv2
+
+    x = np.random.default_rng(9).random((2, 2, 20, 30)).astype(np.float32)
+    got = gaussian_blur(torch.from_numpy(x), 1.5).numpy()
+    for n in range(2):
+        for c in range(2):
+            want = cv2.GaussianBlur(x[n, c], (11, 11), 1.5, borderType=cv2.BORDER_REFLECT_101)
+            np.testing.assert_allclose(got[n, c], want, atol=1e-6)

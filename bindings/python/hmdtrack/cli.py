@@ -343,6 +343,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--decoder-target", choices=("input", "highpass"),
                     help="what the decoder reconstructs: the encoder's input (the default) or, with "
                          "--contrast-sigma, the log high-pass before the local contrast normalization")
+    tr.add_argument("--decoder-blur", type=float, metavar="SIGMA",
+                    help="the decoder reconstructs its target blurred by a Gaussian of SIGMA pixels (0: off; "
+                         "models/README.md)")
     tr.add_argument("--augment-gain", type=float, metavar="G",
                     help="augmentation: each image's intensity gain drawn from [1 - G, 1 + G] (with the high-pass: "
                          "its log-contrast)")
