@@ -117,6 +117,10 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     for name, value, top in ranges:
         if not 0 <= value < top:
             raise ValueError(f"train: --{name} must be at least 0 and below {top:g}, got {value:g}")
+    blur_radius = math.ceil(3 * config.decoder_blur)
+    if config.decoder_blur > 0 and blur_radius >= config.input_size:
+        raise ValueError(f"train: --decoder-blur {config.decoder_blur:g}: the blur's radius {blur_radius} is not "
+                         f"smaller than the {config.input_size}-pixel input")
     if not config.log_floor > 0:
         raise ValueError(f"train: --log-floor must be positive, got {config.log_floor:g}")
     if config.decoder_target not in DECODER_TARGETS:
@@ -271,8 +275,8 @@ def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainCon
     intensity would not change. Returns (inputs, D's targets): with `decoder_target` "highpass" the
     targets are the log high-passed images before the local contrast normalization, moved with them
     (two channels of one augmentation); otherwise None, D reconstructs the inputs. With `decoder_blur`
-    the targets are blurred: the sensor's noise is white, and a decoder asked to reconstruct it makes
-    y encode it (models/README.md, session 7)."""
+    the targets are blurred: the sensor's noise is white, and the blur takes most of it out of what D
+    is asked to reconstruct (measured in models/README.md, session 7: r2 did not change)."""
     two = config.decoder_target == "highpass"
     X = {}
     for r, x in H.items():

@@ -108,8 +108,8 @@ class TrackingVAE(nn.Module):
         self.A = nn.Linear(encoder.latent_dim, z_dim)
         self.register_buffer("z_mean", torch.zeros(z_dim))
         self.register_buffer("z_scale", torch.ones(z_dim))
-        # `separate_targets`: D's targets are not the encoder's inputs (training's `decoder_target`: the
-        # log high-pass before local contrast normalization) and have per-pixel statistics of their own.
+        # `separate_targets`: D's targets are not the encoder's inputs (training's `decoder_target` and
+        # `decoder_blur`) and have per-pixel statistics of their own.
         for role in ROLES if separate_targets else ():
             shape = (len(MODALITIES), 1, *encoder.input_sizes[role])
             self.register_buffer(f"target_mean_{role}", torch.zeros(shape))
@@ -226,9 +226,9 @@ def sensor_noise(x: torch.Tensor, max_k: float, generator: torch.Generator, *, m
                  std: float = 0.5) -> torch.Tensor:
     """x [N, C, H, W] (normalized, x = (p − mean) / std) with the headset sensor's noise added on p:
     variance k (0.6/255 · p + (2.5/255)²), k ~ U(0, max_k) per image — max_k = 1 adds up to the noise
-    a real frame has already. The encoder is to read the face, not the noise: without it, the sensor's
-    own noise level moved a trained encoder's mu_y on real frames by 0.95 of its spread across frames
-    (models/README.md)."""
+    a real frame has already. The encoder is to read the face, not the noise: trained without it, the
+    sensor's own noise level moved mu_y on real frames by 0.95 of its spread across frames, trained
+    with it (max_k = 1) by 0.68 (models/README.md, session 7: r2 did not change)."""
     p = torch.clamp(x * std + mean, 0.0, 1.0)
     k = max_k * torch.rand(x.shape[0], generator=generator).to(x.dtype).view(-1, 1, 1, 1)
     sd = torch.sqrt(k * (SENSOR_SHOT_GAIN * p + SENSOR_READ_NOISE ** 2))

@@ -344,6 +344,8 @@ def test_decoder_blur_blurs_what_the_decoder_reconstructs(tmp_path, real_recordi
     np.testing.assert_allclose(model.target_mean_mouth[1].numpy(), gaussian_blur(hp, 1.5).mean(0).numpy(), atol=1e-5)
     # The blur takes white noise down: the targets' spread is below the inputs' where the sensor's noise is.
     assert float(model.target_spread_mouth[1].mean()) < float(model.encoder.pixel_spread_mouth[1].mean())
+    with pytest.raises(ValueError, match="--decoder-blur 11: the blur's radius 33 is not smaller than the 32-pixel"):
+        train(TrainConfig(**{**cfg.__dict__, "decoder_blur": 11.0}), progress=False)
 
 
 def test_augmentation_gain_and_blur_are_set_by_the_command_line_and_change_what_training_sees(
