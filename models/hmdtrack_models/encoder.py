@@ -94,6 +94,25 @@ def pixel_statistics(x: np.ndarray, floor: float = PIXEL_STD_FLOOR) -> tuple[np.
     return x.mean(axis=0).astype(np.float32), np.sqrt(x.var(axis=0) + floor * floor).astype(np.float32)
 
 
+def set_modality_statistics(module: nn.Module, prefix: str, role: str, modality: str, mean, spread) -> None:
+    """Copies one modality's per-pixel mean and spread ([1, H, W] each) into `module`'s buffers
+    `{prefix}_mean_{role}` and `{prefix}_spread_{role}` ([2, 1, H, W], indexed by MODALITIES)."""
+    k = MODALITIES.index(modality)
+    with torch.no_grad():
+        getattr(module, f"{prefix}_mean_{role}")[k].copy_(torch.as_tensor(mean))
+        getattr(module, f"{prefix}_spread_{role}")[k].copy_(torch.as_tensor(spread))
+
+
+def standardize_by_modality(x: torch.Tensor, mean: torch.Tensor, spread: torch.Tensor,
+                            R: torch.Tensor | None) -> torch.Tensor:
+    """(x − mean_R) / spread_R per pixel with each image's modality's statistics ([2, 1, H, W]); R [N]
+    (0 synthetic, 1 real), None: all real."""
+    if R is None:
+        return (x - mean[1:2]) / spread[1:2]
+    k = R.long().view(-1)
+    return (x - mean[k]) / spread[k]
+
+
 class HeadsetEncoder(nn.Module):
     """E(H_t) -> (mu_y, log sigma_y). Inputs are [N, 1, H, W] float tensors, normalized as the package says.
 
@@ -183,10 +202,7 @@ class HeadsetEncoder(nn.Module):
 
     def set_pixel_statistics(self, role: str, modality: str, mean: np.ndarray, spread: np.ndarray) -> None:
         """Sets the per-pixel standardization of one role's images of one modality ([1, H, W] each)."""
-        k = MODALITIES.index(modality)
-        with torch.no_grad():
-            getattr(self, f"pixel_mean_{role}")[k].copy_(torch.as_tensor(mean))
-            getattr(self, f"pixel_spread_{role}")[k].copy_(torch.as_tensor(spread))
+        set_modality_statistics(self, "pixel", role, modality, mean, spread)
 
     def _role_of(self, x: torch.Tensor, role: str | None, what: str) -> str:
         if role is not None:
@@ -229,11 +245,7 @@ class HeadsetEncoder(nn.Module):
         None: all real."""
         if not highpassed:
             x = self.input_transform(x, role)
-        mean, spread = getattr(self, f"pixel_mean_{role}"), getattr(self, f"pixel_spread_{role}")
-        if R is None:
-            return (x - mean[1:2]) / spread[1:2]
-        k = R.long().view(-1)
-        return (x - mean[k]) / spread[k]
+        return standardize_by_modality(x, getattr(self, f"pixel_mean_{role}"), getattr(self, f"pixel_spread_{role}"), R)
 
     def encode_standardized(self, H: dict[str, torch.Tensor]):
         """(mu_y, log sigma_y) of already standardized images."""

@@ -12,13 +12,24 @@ layers." (paper §5.1)
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .encoder import CONV_LAYERS, LEAKINESS, MODALITIES, ROLES, HeadsetEncoder, gaussian_taps
+from .encoder import (
+    CONV_LAYERS,
+    LEAKINESS,
+    MODALITIES,
+    ROLES,
+    HeadsetEncoder,
+    blur_matrix,
+    gaussian_taps,
+    set_modality_statistics,
+    standardize_by_modality,
+)
 
 # eq. 9: λ_H ‖H − Ĥ‖² + λ_A ‖z − A y‖² + λ_Y KL
 LAMBDA_H, LAMBDA_A, LAMBDA_Y = 1.0, 0.1, 0.1
@@ -116,14 +127,11 @@ class TrackingVAE(nn.Module):
             self.register_buffer(f"target_spread_{role}", torch.ones(shape))
 
     def set_target_statistics(self, role: str, modality: str, mean, spread) -> None:
-        k = MODALITIES.index(modality)
-        with torch.no_grad():
-            getattr(self, f"target_mean_{role}")[k].copy_(torch.as_tensor(mean))
-            getattr(self, f"target_spread_{role}")[k].copy_(torch.as_tensor(spread))
+        set_modality_statistics(self, "target", role, modality, mean, spread)
 
     def standardize_target(self, role: str, x: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
-        k = R.long().view(-1)
-        return (x - getattr(self, f"target_mean_{role}")[k]) / getattr(self, f"target_spread_{role}")[k]
+        mean, spread = getattr(self, f"target_mean_{role}"), getattr(self, f"target_spread_{role}")
+        return standardize_by_modality(x, mean, spread, R)
 
     def regress(self, y: torch.Tensor) -> torch.Tensor:
         return self.z_mean + self.z_scale * self.A(y)
@@ -236,13 +244,18 @@ def sensor_noise(x: torch.Tensor, max_k: float, generator: torch.Generator, *, m
     return (noisy - mean) / std
 
 
+@functools.lru_cache(maxsize=16)
+def _blur_matrices(height: int, width: int, sigma: float) -> tuple[torch.Tensor, torch.Tensor]:
+    taps = gaussian_taps(sigma)
+    return torch.from_numpy(blur_matrix(height, taps)), torch.from_numpy(blur_matrix(width, taps).T.copy())
+
+
 def gaussian_blur(x: torch.Tensor, sigma: float) -> torch.Tensor:
     """x [N, C, H, W] blurred by a Gaussian of `sigma` pixels (radius ⌈3 sigma⌉, mirrored at the borders
-    without repeating the edge: OpenCV's BORDER_REFLECT_101)."""
-    taps = torch.from_numpy(gaussian_taps(sigma)).to(x.dtype)
-    r, c = len(taps) // 2, x.shape[1]
-    rows = F.conv2d(F.pad(x, (r, r, 0, 0), mode="reflect"), taps.view(1, 1, 1, -1).repeat(c, 1, 1, 1), groups=c)
-    return F.conv2d(F.pad(rows, (0, 0, r, r), mode="reflect"), taps.view(1, 1, -1, 1).repeat(c, 1, 1, 1), groups=c)
+    without repeating the edge: OpenCV's BORDER_REFLECT_101) — the encoder's blur (encoder.blur_matrix),
+    as two matrix products."""
+    rows, cols = _blur_matrices(x.shape[-2], x.shape[-1], float(sigma))
+    return rows.to(x.dtype) @ x @ cols.to(x.dtype)
 
 
 def random_blur(x: torch.Tensor, max_sigma: float, generator: torch.Generator) -> torch.Tensor:
