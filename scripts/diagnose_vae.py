@@ -11,6 +11,10 @@ other modality — a diagnosis the simulator allows, never training data), in Py
   what a per-session offset in mu_y costs;
 - the within-session oracle: a ridge regression mu_y → z fit on the first half of each recording and
   scored on its second half: how much of z is linearly in mu_y at all, aligned or not;
+- how much of each recording y holds and D gives back: the posterior's σ and mu_y's spread over the
+  frames (means over y's dimensions), how many dimensions vary more than σ, and D's squared error on
+  the un-augmented frames over its standardized target's power, per camera (1: no better than each
+  pixel's training mean) — a decoder that reconstructs nothing of a modality leaves its codes to the KL;
 - with `--train-synthetic`, where z's error comes from: the 15 facial parameters (expression.csv)
   predicted from mu_y by a ridge regression fit on those training frames, their r2 on each recording,
   and z's r2 when one parameter at a time is the predicted one and the rest are true (through the
@@ -22,6 +26,7 @@ other modality — a diagnosis the simulator allows, never training data), in Py
 
 import argparse
 import json
+from dataclasses import replace
 
 import hmdtrack
 import numpy as np
@@ -31,7 +36,7 @@ from hmdtrack_models.encoder import ROLES
 from hmdtrack_models.evaluate import scores
 from hmdtrack_models.sim.avatar import AvatarCode
 from hmdtrack_models.sim.expression import NAMES
-from hmdtrack_models.train import load_checkpoint
+from hmdtrack_models.train import _seen, load_checkpoint
 
 RIDGE = 10.0  # the oracle's penalty: 300 frames against 257 unknowns per z dimension need one
 
@@ -83,6 +88,7 @@ def main() -> None:
         z, y, t = frames.z[ok].astype(np.float64), y[ok], frames.timestamps[ok]
         codes[name] = (t, y)
         out[f"{name}_r2"] = r2(z, y)
+        out[f"{name}_code"] = code_and_reconstruction(model, config, frames, real)
         if train_mean is not None:
             out[f"{name}_r2_centered"] = r2(z, y - y.mean(axis=0) + train_mean)
             s_true = expression(path, frames)[ok]
@@ -102,6 +108,22 @@ def main() -> None:
     out["paired_frames"] = int(keep.sum())
     out["paired_correlation"] = round(float(np.mean(corr)), 3) if corr else None
     print(json.dumps(out))
+
+
+def code_and_reconstruction(model, config, frames, real: bool) -> dict:
+    """The posterior's σ and mu_y's spread over the frames (means over y's dimensions), the dimensions
+    whose spread exceeds their mean σ, and per camera D's mean squared error on its standardized target
+    over that target's mean square, on the frames as training prepares them without augmentation."""
+    H = {r: torch.from_numpy(frames.inputs[r]) for r in ROLES}
+    R = torch.full((len(frames),), float(real))
+    with torch.no_grad():
+        inputs, targets = _seen(model.encoder, H, torch.Generator().manual_seed(0), replace(config, augment=False))
+        out = model(inputs, R, sample=False, highpassed=True, targets=targets)
+    sigma, spread = torch.exp(out["log_sigma"]).mean(0), out["mu"].std(0)
+    error = {r: round(float(((out["H_hat"][r] - out["H"][r]) ** 2).mean() / (out["H"][r] ** 2).mean()), 3)
+             for r in ROLES}
+    return {"sigma": round(float(sigma.mean()), 3), "spread": round(float(spread.mean()), 3),
+            "dims_above_sigma": int((spread > sigma).sum()), "decoder_error_over_power": error}
 
 
 def parameter_scores(s_true: np.ndarray, s_pred: np.ndarray) -> tuple[dict, dict]:

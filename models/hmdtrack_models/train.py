@@ -35,6 +35,7 @@ from .vae import (
     TrackingVAE,
     augment,
     gaussian_blur,
+    illumination,
     loss_eq9,
     sensor_noise,
 )
@@ -73,6 +74,7 @@ class TrainConfig:
     augment_gain: float = AUGMENT_GAIN  # augmentation: intensity (log-contrast, high-passed) gain in 1 ± this
     augment_blur: float = 0.0  # augmentation: a Gaussian blur of σ ~ U(0, this) input pixels per image
     augment_noise: float = 0.0  # augmentation: the sensor's noise times k ~ U(0, this) per image (vae.sensor_noise)
+    augment_light: float = 0.0  # augmentation: intensities times exp(a random smooth field), vae.illumination
     log_floor: float = LOG_FLOOR  # HeadsetEncoder.log_highpass: log(I + this)
     augment_shift: float = AUGMENT_SHIFT  # augmentation: translation in ± this fraction of the image's side
     augment_scale: float = AUGMENT_SCALE  # augmentation: scale in 1 ± this
@@ -91,7 +93,7 @@ def build_model(config: TrainConfig) -> TrackingVAE:
                              log_floor=config.log_floor)
     decoder = HeadsetDecoder(sizes, base_width=config.decoder_width, kernel_size=4)
     return TrackingVAE(encoder, decoder, config.z_dim,
-                       separate_targets=config.decoder_target == "highpass" or config.decoder_blur > 0)
+                       separate_targets=config.decoder_target != "input" or config.decoder_blur > 0)
 
 
 def _distributed(device: str) -> tuple[int, int]:
@@ -112,7 +114,7 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
               ("augment-gain", config.augment_gain, 1.0), ("augment-rotation", config.augment_rotation, 180.0),
               ("augment-blur", config.augment_blur, math.inf), ("contrast-sigma", config.contrast_sigma, math.inf),
               ("highpass-sigma", config.highpass_sigma, math.inf), ("lambda-y", config.lambda_y, math.inf),
-              ("augment-noise", config.augment_noise, math.inf),
+              ("augment-noise", config.augment_noise, math.inf), ("augment-light", config.augment_light, math.inf),
               ("decoder-blur", config.decoder_blur, math.inf))
     for name, value, top in ranges:
         if not 0 <= value < top:
@@ -129,6 +131,10 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     if config.decoder_target == "highpass" and config.contrast_sigma <= 0:
         raise ValueError("train: --decoder-target highpass needs --contrast-sigma (without it the input is the "
                          "log high-pass already)")
+    photometric = config.augment and (config.augment_light > 0 or config.augment_noise > 0)
+    if config.decoder_target == "clean" and not photometric:
+        raise ValueError("train: --decoder-target clean needs --augment-light or --augment-noise (without them the "
+                         "input is the clean image)")
     if config.lr_schedule not in LR_SCHEDULES:
         raise ValueError(f"train: --lr-schedule must be one of {', '.join(LR_SCHEDULES)}, got {config.lr_schedule!r}")
     rank, world = _distributed(config.device)
@@ -222,7 +228,7 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
 
 
 LR_SCHEDULES = ("constant", "cosine")
-DECODER_TARGETS = ("input", "highpass")
+DECODER_TARGETS = ("input", "highpass", "clean", "intensity")
 
 
 def learning_rate(config: TrainConfig, step: int) -> float:
@@ -274,16 +280,34 @@ def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainCon
     the moved image's border is no edge and the gain acts on the log-contrast, which a gain on the
     intensity would not change. Returns (inputs, D's targets): with `decoder_target` "highpass" the
     targets are the log high-passed images before the local contrast normalization, moved with them
-    (two channels of one augmentation); otherwise None, D reconstructs the inputs. With `decoder_blur`
+    (two channels of one augmentation); with "clean" the targets are the inputs as they would be without
+    the photometric augmentation (illumination, sensor noise), moved with them: the encoder sees the
+    frame lit anew and D asks it for the face, not for the light; with "intensity" the targets are the
+    frames' intensities as loaded (p / std: black outside the moved image, the gain an intensity gain),
+    before the input transform and the photometric augmentation, moved with the inputs — the log
+    amplifies a dark real frame's noise and the high-pass takes out the large changes (a jaw opening)
+    its intensities show. Neither target moved r2; D reconstructed no more of the real frames
+    (models/README.md, session 8). Otherwise None, D reconstructs the inputs. With `decoder_blur`
     the targets are blurred: the sensor's noise is white, and the blur takes most of it out of what D
     is asked to reconstruct (measured in models/README.md, session 7: r2 did not change)."""
-    two = config.decoder_target == "highpass"
+    two = config.decoder_target != "input"
     X = {}
     for r, x in H.items():
+        clean = x
+        if config.augment and config.augment_light > 0:  # on the intensities, before the sensor's noise and the log
+            x = illumination(x, config.augment_light, g, mean=NORMALIZATION["mean"], std=NORMALIZATION["std"])
         if config.augment and config.augment_noise > 0:  # on the intensities, before the log
             x = sensor_noise(x, config.augment_noise, g, mean=NORMALIZATION["mean"], std=NORMALIZATION["std"])
         hp = encoder.log_highpass(x, r)
-        X[r] = torch.cat([encoder.local_contrast(hp, r), hp], dim=1) if two else encoder.local_contrast(hp, r)
+        seen = encoder.local_contrast(hp, r)
+        if config.decoder_target == "highpass":
+            seen = torch.cat([seen, hp], dim=1)
+        elif config.decoder_target == "clean":
+            seen = torch.cat([seen, encoder.local_contrast(encoder.log_highpass(clean, r), r)], dim=1)
+        elif config.decoder_target == "intensity":
+            intensity = (clean * NORMALIZATION["std"] + NORMALIZATION["mean"]) / NORMALIZATION["std"]
+            seen = torch.cat([seen, intensity], dim=1)
+        X[r] = seen
     if config.augment:
         X = {r: augment(x, g, highpassed=encoder.highpass_sigma > 0, max_gain=config.augment_gain,
                         max_blur=config.augment_blur, max_shift=config.augment_shift,

@@ -224,6 +224,30 @@ def augment(x: torch.Tensor, generator: torch.Generator, *, mean: float = 0.5, s
     return (gain * (warped * std + mean) - mean) / std
 
 
+def illumination(x: torch.Tensor, max_log: float, generator: torch.Generator, *, mean: float = 0.5,
+                 std: float = 0.5) -> torch.Tensor:
+    """x [N, C, H, W] (normalized, x = (p − mean) / std) lit anew: p times exp(f), f a random smooth field
+    per image (the same for its C channels), clipped to [0, 1] as a sensor saturates. f is a quadratic
+    in the image's coordinates u, v ∈ [−1, 1]: max_log · (c0 + c1 u + c2 v + c3 u² + c4 v² + c5 u v),
+    c ~ U(−1, 1) — an exposure, a falloff across the image and a hot spot or vignette wherever its
+    extremum falls. A headset's near-field LEDs and wide lenses light a face with such fields (inverse-
+    square falloff with depth, the beam, cos⁴ vignetting), the capture rig's distant lights hardly at
+    all; the log high-pass takes a smooth field out only where the image is bright (log(p e^f + floor)
+    is not log p + f near the floor) and not at its borders. Rendered without the vignetting or without
+    the falloff alone, the synthetic-only baseline's r2 on the issue's real recording went from −4.0
+    to −1.8; trained with max_log = 1, its mean r2 on five real recordings went from −5.9 to −1.8, the
+    tracking VAE's (which standardizes real frames with their own statistics) did not change
+    (models/README.md, session 8)."""
+    n, _, h, w = x.shape
+    c = max_log * (2 * torch.rand(n, 6, generator=generator) - 1).to(x.dtype)
+    v, u = torch.meshgrid(torch.linspace(-1, 1, h, dtype=x.dtype), torch.linspace(-1, 1, w, dtype=x.dtype),
+                          indexing="ij")
+    basis = torch.stack([torch.ones_like(u), u, v, u * u, v * v, u * v])  # [6, H, W]
+    field = torch.einsum("nk,khw->nhw", c, basis)[:, None]
+    p = torch.clamp(x * std + mean, 0.0, 1.0)
+    return (torch.clamp(p * torch.exp(field), 0.0, 1.0) - mean) / std
+
+
 # The headset sensor's noise in intensity units (p in [0, 1] of 255 DN): shot noise of variance
 # 0.6 DN per DN of signal and a read noise of 2.5 DN (docs/simulator.md; for a real camera, what its
 # photon-transfer measurement gives).

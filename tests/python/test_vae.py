@@ -15,6 +15,7 @@ from hmdtrack_models.vae import (  # noqa: E402
     augment,
     decoder_channels,
     gaussian_blur,
+    illumination,
     loss_eq9,
     random_blur,
     sensor_noise,
@@ -278,6 +279,29 @@ def test_sensor_noise_has_the_sensors_variance_scaled_per_image():
     x = torch.full((4, 1, 8, 8), 1.0)
     assert float(sensor_noise(x, 2.0, torch.Generator().manual_seed(0)).max()) <= 1.0
     torch.testing.assert_close(sensor_noise(x, 0.0, torch.Generator().manual_seed(0)), x)
+
+
+def test_illumination_multiplies_by_the_exponential_of_a_quadratic_field():
+    # On a flat mid-grey image the log of the lit intensity over the unlit one is the field itself: a
+    # quadratic in u, v ∈ [−1, 1] (least squares on the six monomials leaves nothing), the same for
+    # an image's channels, its coefficients within ±max_log, and different from image to image.
+    n, side = 64, 33
+    p = 0.002  # dark enough that no field (|f| ≤ 6) reaches the clip at 1
+    x = torch.full((n, 2, side, side), (p - 0.5) / 0.5, dtype=torch.float64)
+    lit = illumination(x, 1.0, torch.Generator().manual_seed(3))
+    field = torch.log((lit * 0.5 + 0.5) / p)
+    torch.testing.assert_close(field[:, 0], field[:, 1])
+    v, u = np.meshgrid(np.linspace(-1, 1, side), np.linspace(-1, 1, side), indexing="ij")
+    basis = np.stack([np.ones_like(u), u, v, u * u, v * v, u * v], -1).reshape(-1, 6)
+    coef, *_ = np.linalg.lstsq(basis, field[:, 0].reshape(n, -1).T.numpy(), rcond=None)
+    residual = basis @ coef - field[:, 0].reshape(n, -1).T.numpy()
+    assert np.abs(residual).max() < 1e-4
+    assert np.abs(coef).max() <= 1.0 + 1e-4 and np.abs(coef).max() > 0.9  # 384 draws of U(−1, 1)
+    assert coef.std(axis=1).min() > 0.4  # each coefficient varies between images
+    # Clipped to [0, 1] like a saturating sensor; max_log = 0 leaves the image as it is.
+    bright = torch.full((8, 1, 16, 16), 0.9)
+    assert float(illumination(bright, 3.0, torch.Generator().manual_seed(0)).max()) <= 1.0
+    torch.testing.assert_close(illumination(bright, 0.0, torch.Generator().manual_seed(0)), bright)
 
 
 def test_gaussian_blur_matches_opencv_per_channel():

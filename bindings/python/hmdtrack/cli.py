@@ -340,9 +340,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--contrast-sigma", type=float,
                     help="then divide the high-passed input by its local RMS over a Gaussian of this many pixels "
                          "(0: off; needs --highpass-sigma; models/README.md)")
-    tr.add_argument("--decoder-target", choices=("input", "highpass"),
-                    help="what the decoder reconstructs: the encoder's input (the default) or, with "
-                         "--contrast-sigma, the log high-pass before the local contrast normalization")
+    tr.add_argument("--decoder-target", choices=("input", "highpass", "clean", "intensity"),
+                    help="what the decoder reconstructs: the encoder's input (the default); with "
+                         "--contrast-sigma, the log high-pass before the local contrast normalization; with "
+                         "--augment-light/--augment-noise, the input without that photometric augmentation; or "
+                         "the frames' intensities before the input transform (models/README.md)")
     tr.add_argument("--decoder-blur", type=float, metavar="SIGMA",
                     help="the decoder reconstructs its target blurred by a Gaussian of SIGMA pixels (0: off; "
                          "models/README.md)")
@@ -355,6 +357,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--augment-noise", type=float, metavar="K",
                     help="augmentation: add the headset sensor's noise times k drawn from [0, K] to each image "
                          "(0: off; 1: up to the noise a real frame has; models/README.md)")
+    tr.add_argument("--augment-light", type=float, metavar="A",
+                    help="augmentation: multiply each image's intensities by exp of a random quadratic field over "
+                         "it, coefficients in [-A, A] (0: off; models/README.md)")
     tr.add_argument("--log-floor", type=float, help="the log high-pass takes log(I + this), I in [0, 1] "
                                                      "(default 0.02; larger: dark pixels' noise amplified less)")
     tr.add_argument("--augment-shift", type=float, metavar="F",
