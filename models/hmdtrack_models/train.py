@@ -303,7 +303,7 @@ def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainCon
         if config.decoder_target == "highpass":
             seen = torch.cat([seen, hp], dim=1)
         elif config.decoder_target == "clean":
-            seen = torch.cat([seen, encoder.local_contrast(encoder.log_highpass(clean, r), r)], dim=1)
+            seen = torch.cat([seen, encoder.input_transform(clean, r)], dim=1)
         elif config.decoder_target == "intensity":
             intensity = (clean * NORMALIZATION["std"] + NORMALIZATION["mean"]) / NORMALIZATION["std"]
             seen = torch.cat([seen, intensity], dim=1)

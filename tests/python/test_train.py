@@ -351,7 +351,8 @@ def test_decoder_target_clean_is_the_input_without_the_photometric_augmentation(
     torch.testing.assert_close(targets["mouth"], enc.input_transform(x), atol=1e-5, rtol=0)
     torch.testing.assert_close(inputs["mouth"], enc.input_transform(lit), atol=1e-5, rtol=0)
     assert (inputs["mouth"] - targets["mouth"]).abs().max() > 0.05
-    # Moved, the two move together: where the light is the same (max_log 0 is refused), they agree.
+    # Moved: the encoder's input is what it would be with D reconstructing the input (the same draws),
+    # and the target has moved away from the unmoved one.
     moved_in, moved_target = _seen(enc, {"mouth": x}, torch.Generator().manual_seed(6), cfg)
     plain_in, _ = _seen(enc, {"mouth": x}, torch.Generator().manual_seed(6), replace(cfg, decoder_target="input"))
     torch.testing.assert_close(moved_in["mouth"], plain_in["mouth"])

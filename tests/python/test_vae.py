@@ -282,7 +282,7 @@ def test_sensor_noise_has_the_sensors_variance_scaled_per_image():
 
 
 def test_illumination_multiplies_by_the_exponential_of_a_quadratic_field():
-    # On a flat mid-grey image the log of the lit intensity over the unlit one is the field itself: a
+    # On a flat, dark image the log of the lit intensity over the unlit one is the field itself: a
     # quadratic in u, v ∈ [−1, 1] (least squares on the six monomials leaves nothing), the same for
     # an image's channels, its coefficients within ±max_log, and different from image to image.
     n, side = 64, 33
