@@ -59,6 +59,8 @@ class TrainConfig:
     base_width: int = 16
     kernel_size: int = 3
     decoder_width: int = 64
+    decoder_start: int = 1  # the side of the decoder FC's map (the paper's 1: 1×1), vae.DecoderBranch
+    decoder_pool: int = 1  # D reconstructs its target averaged over blocks of this side (TrackingVAE's target_pool)
     z_dim: int = 256
     device: str = "cpu"
     checkpoint_every: int = 200
@@ -91,9 +93,11 @@ def build_model(config: TrainConfig) -> TrackingVAE:
                              highpass_sigma=config.highpass_sigma, contrast_sigma=config.contrast_sigma,
                              input_normalization=(NORMALIZATION["mean"], NORMALIZATION["std"]),
                              log_floor=config.log_floor)
-    decoder = HeadsetDecoder(sizes, base_width=config.decoder_width, kernel_size=4)
+    pool = config.decoder_pool
+    decoder = HeadsetDecoder({r: (h // max(1, pool), w // max(1, pool)) for r, (h, w) in sizes.items()},
+                             base_width=config.decoder_width, kernel_size=4, start_side=config.decoder_start)
     return TrackingVAE(encoder, decoder, config.z_dim,
-                       separate_targets=config.decoder_target != "input" or config.decoder_blur > 0)
+                       separate_targets=config.decoder_target != "input" or config.decoder_blur > 0, target_pool=pool)
 
 
 def _distributed(device: str) -> tuple[int, int]:
@@ -123,6 +127,12 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     if config.decoder_blur > 0 and blur_radius >= config.input_size:
         raise ValueError(f"train: --decoder-blur {config.decoder_blur:g}: the blur's radius {blur_radius} is not "
                          f"smaller than the {config.input_size}-pixel input")
+    if config.decoder_pool < 1 or config.input_size % config.decoder_pool:
+        raise ValueError(f"train: --decoder-pool must be a positive divisor of the {config.input_size}-pixel input, "
+                         f"got {config.decoder_pool}")
+    if not 1 <= config.decoder_start <= config.input_size // config.decoder_pool:
+        raise ValueError(f"train: --decoder-start must be from 1 to the decoder's "
+                         f"{config.input_size // config.decoder_pool}-pixel output, got {config.decoder_start}")
     if not config.log_floor > 0:
         raise ValueError(f"train: --log-floor must be positive, got {config.log_floor:g}")
     if config.decoder_target not in DECODER_TARGETS:

@@ -44,8 +44,11 @@ def translate(checkpoint: str | Path, recording: str | Path, out: str | Path, fr
         # D decodes standardized images (HeadsetEncoder.standardize): undone with the statistics of
         # the modality decoded to, so the other modality's row shows its own light.
         k_own, k_other = int(real), 1 - int(real)
-        undo = lambda images, k: {r: images[r] * getattr(enc, f"pixel_spread_{r}")[k]  # noqa: E731
-                                  + getattr(enc, f"pixel_mean_{r}")[k] for r in ROLES}
+
+        def undo(images, k):
+            stats = {r: model.target_statistics(r, k) for r in ROLES}
+            return {r: images[r] * stats[r][1] + stats[r][0] for r in ROLES}
+
         own = undo(model.decoder(mu, R_own), k_own)
         other = undo(model.decoder(mu, 1 - R_own), k_other)
         shown = {r: enc.input_transform(H[r], r) for r in ROLES}

@@ -51,12 +51,21 @@ class DecoderBranch(nn.Module):
     instead of rendering 256×256 and throwing most of it away. A side that is not a power of two is
     area-averaged down from the next one. Every layer but the last is followed by LeakyReLU(0.2);
     the last gives the image itself (normalized intensities, unbounded), so it is linear.
+
+    `start_side` > 1 makes the FC's output a map of about that side instead of the paper's 1×1 (so
+    ⌊log2(side / start_side)⌋ doublings): the FC then places each part of the image itself, where from
+    1×1 every pixel has to come out of the same base_width numbers through the transposed
+    convolutions — with a narrow decoder too few to draw a frame (models/README.md, session 9).
     """
 
-    def __init__(self, height: int, width: int, latent_dim: int, base_width: int, kernel_size: int):
+    def __init__(self, height: int, width: int, latent_dim: int, base_width: int, kernel_size: int,
+                 start_side: int = 1):
         super().__init__()
+        if start_side < 1 or start_side > min(height, width):
+            raise ValueError(f"decoder start side {start_side}: must be from 1 to the image's side "
+                             f"({min(height, width)})")
         self.height, self.width = height, width
-        doublings = min(CONV_LAYERS, max(0, int(math.floor(math.log2(min(height, width))))))
+        doublings = min(CONV_LAYERS, max(0, int(math.floor(math.log2(min(height, width) / start_side)))))
         self.start = (math.ceil(height / 2 ** doublings), math.ceil(width / 2 ** doublings))
         channels = decoder_channels(base_width)
         self.fc = nn.Linear(latent_dim + 1, channels[0] * self.start[0] * self.start[1])
@@ -90,10 +99,11 @@ class HeadsetDecoder(nn.Module):
     """D(y, R) → (Ĥ^m, Ĥ^l, Ĥ^r); R = 1 for real headset frames, 0 for synthetic ones."""
 
     def __init__(self, output_sizes: dict[str, tuple[int, int]], latent_dim: int = 256, base_width: int = 512,
-                 kernel_size: int = 4):
+                 kernel_size: int = 4, start_side: int = 1):
         super().__init__()
         self.branches = nn.ModuleDict(
-            {role: DecoderBranch(*output_sizes[role], latent_dim, base_width, kernel_size) for role in ROLES}
+            {role: DecoderBranch(*output_sizes[role], latent_dim, base_width, kernel_size, start_side)
+             for role in ROLES}
         )
 
     def forward(self, y: torch.Tensor, R: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -110,12 +120,23 @@ class TrackingVAE(nn.Module):
     `regressor()` folds the scaling into the package's (A, b). The encoder standardizes each image
     per pixel with its modality's statistics (HeadsetEncoder.standardize); D reconstructs the
     standardized images (`out["H"]`), the target of eq. 9's image term.
+
+    With `target_pool` F > 1, D reconstructs the standardized target averaged over F×F blocks (D built
+    for the images' sides / F): the real camera's white noise, which the log amplifies where the frame
+    is dark, averages out, where the face's edges survive. eq. 9's image term stays a sum over the
+    image's pixels — each block's squared error counts F² times (`out["pixel_area"]`), as the error
+    of D's output enlarged to the full image against the block-averaged target.
     """
 
     def __init__(self, encoder: HeadsetEncoder, decoder: HeadsetDecoder, z_dim: int = 256,
-                 separate_targets: bool = False):
+                 separate_targets: bool = False, target_pool: int = 1):
         super().__init__()
+        for role, size in encoder.input_sizes.items():
+            if target_pool < 1 or any(side % target_pool for side in size):
+                raise ValueError(f"target pool {target_pool}: must be a positive divisor of the {role} image's "
+                                 f"sides {size}")
         self.encoder, self.decoder = encoder, decoder
+        self.target_pool = target_pool
         self.A = nn.Linear(encoder.latent_dim, z_dim)
         self.register_buffer("z_mean", torch.zeros(z_dim))
         self.register_buffer("z_scale", torch.ones(z_dim))
@@ -132,6 +153,15 @@ class TrackingVAE(nn.Module):
     def standardize_target(self, role: str, x: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
         mean, spread = getattr(self, f"target_mean_{role}"), getattr(self, f"target_spread_{role}")
         return standardize_by_modality(x, mean, spread, R)
+
+    def target_statistics(self, role: str, modality_index: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mean, spread) [1, h, w] that standardized D's target of one role and modality (0 synthetic,
+        1 real), at D's resolution (block-averaged with `target_pool`): for showing D's output as images."""
+        prefix, owner = ("target", self) if hasattr(self, f"target_mean_{role}") else ("pixel", self.encoder)
+        stats = [getattr(owner, f"{prefix}_{what}_{role}")[modality_index] for what in ("mean", "spread")]
+        if self.target_pool > 1:
+            stats = [F.avg_pool2d(x, self.target_pool) for x in stats]
+        return stats[0], stats[1]
 
     def regress(self, y: torch.Tensor) -> torch.Tensor:
         return self.z_mean + self.z_scale * self.A(y)
@@ -150,6 +180,8 @@ class TrackingVAE(nn.Module):
         `out["H"]`)."""
         H_std = {r: self.encoder.standardize(r, H[r], R, highpassed) for r in ROLES}
         target = H_std if targets is None else {r: self.standardize_target(r, targets[r], R) for r in ROLES}
+        if self.target_pool > 1:
+            target = {r: F.avg_pool2d(t, self.target_pool) for r, t in target.items()}
         mu, log_sigma = self.encoder.encode_standardized(H_std)
         if sample:  # reparameterization: y = mu + sigma * eps
             eps = torch.randn(mu.shape, generator=generator, dtype=mu.dtype).to(mu.device)
@@ -158,7 +190,7 @@ class TrackingVAE(nn.Module):
             y = mu
         H_hat = self.decoder(y, R) if decode else None
         return {"H_hat": H_hat, "H": target, "mu": mu, "log_sigma": log_sigma, "y": y, "z_hat": self.regress(y),
-                "z_scale": self.z_scale}
+                "z_scale": self.z_scale, "pixel_area": self.target_pool ** 2}
 
 
 def loss_eq9(H: dict[str, torch.Tensor], out: dict, z: torch.Tensor, synthetic: torch.Tensor,
@@ -174,7 +206,7 @@ def loss_eq9(H: dict[str, torch.Tensor], out: dict, z: torch.Tensor, synthetic: 
     Returns (total, {"H": ..., "A": ..., "KL": ...}).
     """
     n = z.shape[0]
-    recon = sum(((out["H_hat"][r] - H[r]) ** 2).sum() for r in ROLES) / n
+    recon = out.get("pixel_area", 1) * sum(((out["H_hat"][r] - H[r]) ** 2).sum() for r in ROLES) / n
     mask = synthetic.bool().view(-1, 1)
     # Real frames' z is unknown (NaN): replace it before subtracting, since a NaN in the branch that
     # torch.where drops still poisons the gradient.

@@ -244,6 +244,11 @@ def test_translate_writes_the_grid(tmp_path, real_recording, synthetic_recording
     grid = cv2.imread(str(translate(hp, real_recording, tmp_path / "hp.png", frames=2)), cv2.IMREAD_GRAYSCALE)
     inputs = grid[54:54 + TILE]
     assert grid.shape == (54 + 2 * (3 * TILE) + 4, 3 * TILE) and inputs.min() < 30 and inputs.max() > 225
+    # A decoder that draws block means (--decoder-pool) is shown at its own resolution, tiled alike.
+    pooled = train(config(tmp_path, real_recording, synthetic_recording, "pool", steps=1, decoder_pool=2),
+                   progress=False)
+    grid = cv2.imread(str(translate(pooled, real_recording, tmp_path / "pool.png", frames=2)), cv2.IMREAD_GRAYSCALE)
+    assert grid.shape == (54 + 2 * (3 * TILE) + 4, 3 * TILE)
     baseline = train(config(tmp_path, real_recording, synthetic_recording, "b", real=[], baseline=True, steps=1),
                      progress=False)
     with pytest.raises(hmdtrack.Error, match="no decoder"):
@@ -409,6 +414,27 @@ def test_decoder_blur_blurs_what_the_decoder_reconstructs(tmp_path, real_recordi
     assert float(model.target_spread_mouth[1].mean()) < float(model.encoder.pixel_spread_mouth[1].mean())
     with pytest.raises(ValueError, match="--decoder-blur 11: the blur's radius 33 is not smaller than the 32-pixel"):
         train(TrainConfig(**{**cfg.__dict__, "decoder_blur": 11.0}), progress=False)
+
+
+def test_decoder_start_and_pool_reach_the_trained_decoder_and_bad_ones_are_refused(tmp_path, real_recording,
+                                                                                 synthetic_recording):
+    cmd = [sys.executable, "-m", "hmdtrack", "train", "--real", str(real_recording), "--synthetic",
+           str(synthetic_recording), "--steps", "1", "--batch", "2", "--input-size", "32", "--base-width", "4",
+           "--decoder-width", "8", "--threads", "1", "--quiet"]
+    p = subprocess.run([*cmd, "--out", str(tmp_path / "ok"), "--decoder-pool", "2", "--decoder-start", "4"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    model, cfg, _ = load_checkpoint(tmp_path / "ok" / "checkpoint.pt")
+    assert (cfg.decoder_pool, cfg.decoder_start, model.target_pool) == (2, 4, 2)
+    branch = model.decoder.branches["mouth"]
+    assert branch.start == (4, 4) and (branch.height, branch.width) == (16, 16)  # D draws 16×16 from a 4×4 map
+    for flags, message in ((["--decoder-pool", "3"], "--decoder-pool must be a positive divisor of the 32-pixel "
+                                                     "input, got 3"),
+                           (["--decoder-pool", "4", "--decoder-start", "9"],
+                            "--decoder-start must be from 1 to the decoder's 8-pixel output, got 9")):
+        p = subprocess.run([*cmd, "--out", str(tmp_path / "bad"), *flags], capture_output=True, text=True, timeout=300)
+        assert p.returncode == 2 and message in p.stderr, p.stderr
+        assert not (tmp_path / "bad").exists()
 
 
 def test_augmentation_gain_and_blur_are_set_by_the_command_line_and_change_what_training_sees(

@@ -52,6 +52,46 @@ def test_decoder_follows_the_paper():
     assert {r: tuple(v.shape) for r, v in out.items()} == {r: (2, 1, *SMALL[r]) for r in ROLES}
 
 
+def test_decoder_start_side_makes_the_fc_draw_a_map():
+    # From an 8×8 map a 64×64 image is three doublings: five size-keeping layers, then three stride 2.
+    d = HeadsetDecoder({r: (64, 64) for r in ROLES}, base_width=16, start_side=8)
+    b = d.branches["mouth"]
+    assert b.start == (8, 8) and b.fc.out_features == 16 * 8 * 8
+    assert [c.stride for c in b.convs] == [(1, 1)] * 5 + [(2, 2)] * 3
+    assert [c.in_channels for c in b.convs] == [17, 17, 9, 9, 5, 5, 3, 3]  # the paper's channels, + R
+    # A side that is not a power of two: the map rounds up and the output is area-averaged to the size.
+    with torch.no_grad():
+        out = HeadsetDecoder(SMALL, base_width=8, start_side=4)(torch.zeros(2, 256), torch.tensor([0.0, 1.0]))
+    assert {r: tuple(v.shape) for r, v in out.items()} == {r: (2, 1, *SMALL[r]) for r in ROLES}
+    assert HeadsetDecoder(SMALL, base_width=8, start_side=4).branches["mouth"].start == (4, 6)
+    for bad in (0, 33):
+        with pytest.raises(ValueError, match=f"decoder start side {bad}: must be from 1 to the image's side \\(32\\)"):
+            HeadsetDecoder(SMALL, base_width=8, start_side=bad)
+
+
+def test_target_pool_reconstructs_block_means_weighted_per_pixel():
+    torch.manual_seed(0)
+    enc = HeadsetEncoder(SMALL, base_width=4, kernel_size=3)
+    dec = HeadsetDecoder({r: (h // 4, w // 4) for r, (h, w) in SMALL.items()}, base_width=8)
+    vae = TrackingVAE(enc, dec, target_pool=4)
+    H = {r: torch.randn(2, 1, *SMALL[r]) for r in ROLES}
+    R = torch.tensor([0.0, 1.0])
+    with torch.no_grad():
+        out = vae(H, R, sample=False)
+    for r, (h, w) in SMALL.items():
+        full = enc.standardize(r, H[r], R).numpy()  # the encoder's input, D's target before pooling
+        blocks = full.reshape(2, 1, h // 4, 4, w // 4, 4).mean(axis=(3, 5))
+        np.testing.assert_allclose(out["H"][r].numpy(), blocks, rtol=1e-5, atol=1e-6)
+        assert out["H_hat"][r].shape == (2, 1, h // 4, w // 4)
+    # The image term is the per-pixel sum of the full image: each block's squared error counts 16 times.
+    zeros = {**out, "H_hat": {r: torch.zeros_like(v) for r, v in out["H"].items()}}
+    _, parts = loss_eq9(out["H"], zeros, torch.zeros(2, 256), synthetic=torch.zeros(2))
+    expected = 16 * sum(float((out["H"][r] ** 2).sum()) for r in ROLES) / 2
+    assert parts["H"].item() == pytest.approx(expected, rel=1e-5)
+    with pytest.raises(ValueError, match=r"target pool 3: must be a positive divisor of the mouth image's sides"):
+        TrackingVAE(enc, dec, target_pool=3)
+
+
 def test_decoder_is_conditioned_on_R():
     torch.manual_seed(0)
     d = HeadsetDecoder(SMALL, base_width=8)

@@ -329,6 +329,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--base-width", type=int)
     tr.add_argument("--kernel-size", type=int)
     tr.add_argument("--decoder-width", type=int)
+    tr.add_argument("--decoder-start", type=int, metavar="S",
+                    help="the decoder's fully connected layer gives an S×S map (the paper's 1: 1×1; models/README.md)")
+    tr.add_argument("--decoder-pool", type=int, metavar="F",
+                    help="the decoder reconstructs its target averaged over F×F pixel blocks (1: off; "
+                         "models/README.md)")
     tr.add_argument("--device", choices=("cpu", "cuda"))
     tr.add_argument("--checkpoint-every", type=int)
     tr.add_argument("--lambda-a", type=float,
