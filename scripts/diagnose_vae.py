@@ -15,6 +15,10 @@ other modality — a diagnosis the simulator allows, never training data), in Py
   frames (means over y's dimensions), how many dimensions vary more than σ, and D's squared error on
   the un-augmented frames over its standardized target's power, per camera (1: no better than each
   pixel's training mean) — a decoder that reconstructs nothing of a modality leaves its codes to the KL;
+- with `--train-real`, whether the real frames' codes hold z at all: a ridge map mu_y → z fit on those
+  real recordings' codes with their z (the simulator writes it for real recordings too; a diagnosis,
+  never training) and scored on the real recording — near 0 while A's own r2 is low says the encoder
+  reads no z from real frames, not that A reads it in the wrong place;
 - with `--train-synthetic`, where z's error comes from: the 15 facial parameters (expression.csv)
   predicted from mu_y by a ridge regression fit on those training frames, their r2 on each recording,
   and z's r2 when one parameter at a time is the predicted one and the rest are true (through the
@@ -22,6 +26,7 @@ other modality — a diagnosis the simulator allows, never training data), in Py
 
   hmdtrack simulate --out EVAL_SYN --domain synthetic --seed 3000 --identity 9 --frames 600 --fps 15 --size 128x128
   .venv/bin/python scripts/diagnose_vae.py CHECKPOINT --real EVAL_REAL --synthetic EVAL_SYN [--train-synthetic S ...]
+      [--train-real R ...]
 """
 
 import argparse
@@ -39,6 +44,18 @@ from hmdtrack_models.sim.expression import NAMES
 from hmdtrack_models.train import _seen, load_checkpoint
 
 RIDGE = 10.0  # the oracle's penalty: 300 frames against 257 unknowns per z dimension need one
+CROSS_RIDGE = 1.0  # the cross-recording map's: thousands of frames need hardly any
+
+
+def ridge(y: np.ndarray, z: np.ndarray, penalty: float) -> np.ndarray:
+    """W of z ≈ [y 1] W by ridge regression (the constant's weight penalized alike: it is one of 257)."""
+    X = np.hstack([y, np.ones((len(y), 1))])
+    return np.linalg.solve(X.T @ X + penalty * np.eye(X.shape[1]), X.T @ z)
+
+
+def ridge_r2(y_fit: np.ndarray, z_fit: np.ndarray, y: np.ndarray, z: np.ndarray, penalty: float) -> float:
+    """r2 on (y, z) of the ridge map fit on (y_fit, z_fit)."""
+    return round(scores(z, np.hstack([y, np.ones((len(y), 1))]) @ ridge(y_fit, z_fit, penalty))["r2"], 4)
 
 
 def main() -> None:
@@ -48,6 +65,8 @@ def main() -> None:
     ap.add_argument("--synthetic", required=True, help="the real recording's synthetic twin")
     ap.add_argument("--train-synthetic", nargs="*", default=[],
                     help="training synthetic recordings (for the mean code and the facial parameters' regression)")
+    ap.add_argument("--train-real", nargs="*", default=[],
+                    help="training real recordings with their z (for the cross-recording ridge map on real codes)")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -95,9 +114,15 @@ def main() -> None:
             s_pred = np.hstack([y, np.ones((len(y), 1))]) @ W_s
             out[f"{name}_parameter_r2"], out[f"{name}_z_r2_one_parameter_predicted"] = parameter_scores(s_true, s_pred)
         half = len(y) // 2
-        X = np.hstack([y, np.ones((len(y), 1))])
-        W = np.linalg.solve(X[:half].T @ X[:half] + RIDGE * np.eye(X.shape[1]), X[:half].T @ z[:half])
-        out[f"{name}_oracle_r2"] = round(scores(z[half:], X[half:] @ W)["r2"], 4)
+        out[f"{name}_oracle_r2"] = ridge_r2(y[:half], z[:half], y[half:], z[half:], RIDGE)
+        if real and args.train_real:
+            fit = [encode(p, True) for p in args.train_real]
+            y_fit = np.concatenate([c for _, c in fit])
+            z_fit = np.concatenate([f.z for f, _ in fit]).astype(np.float64)
+            known = np.isfinite(z_fit).all(axis=1)
+            if not known.any():
+                raise SystemExit(f"--train-real {' '.join(args.train_real)}: no frame with ground-truth z")
+            out["real_cross_recording_ridge_r2"] = ridge_r2(y_fit[known], z_fit[known], y, z, CROSS_RIDGE)
     # Pair each synthetic frame with the real frame nearest in time (within 4 ms).
     (ts, ys), (tr, yr) = codes["synthetic"], codes["real"]
     j = match_groundtruth(ts, tr, 4_000_000)

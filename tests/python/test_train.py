@@ -523,3 +523,11 @@ def test_diagnosis_reports_what_y_holds_and_what_the_decoder_gives_back(tmp_path
     report = diagnose.code_and_reconstruction(model, cfg, frames, real=True)
     assert report["decoder_error_over_power"] == {r: 1.0 for r in hmdtrack.ROLES}
     assert report["dims_above_sigma"] == 0 and report["sigma"] == pytest.approx(148.4, abs=0.1)
+    # The cross-recording ridge map: z a linear function of y is found again on other frames; z unrelated
+    # to y is not (r2 at most what chance gives 2,000 frames against 257 unknowns).
+    rng = np.random.default_rng(0)
+    y_fit, y = rng.normal(size=(2000, 256)), rng.normal(size=(500, 256))
+    W = rng.normal(size=(256, 256))
+    assert diagnose.ridge_r2(y_fit, y_fit @ W + 3, y, y @ W + 3, diagnose.CROSS_RIDGE) > 0.999
+    assert diagnose.ridge_r2(y_fit, rng.normal(size=(2000, 256)), y, rng.normal(size=(500, 256)),
+                             diagnose.CROSS_RIDGE) < 0.0
