@@ -99,8 +99,7 @@ def main() -> None:
         s_train = np.concatenate([expression(p, f) for p, f, _ in encoded])
         train_mean = y_train.mean(axis=0)
         ok = np.isfinite(s_train).all(axis=1)
-        X = np.hstack([y_train[ok], np.ones((ok.sum(), 1))])
-        W_s = np.linalg.solve(X.T @ X + np.eye(X.shape[1]), X.T @ s_train[ok])  # thousands of frames: a light ridge
+        W_s = ridge(y_train[ok], s_train[ok], CROSS_RIDGE)
     for name, path, real in (("real", args.real, True), ("synthetic", args.synthetic, False)):
         frames, y = encode(path, real)
         ok = np.isfinite(frames.z).all(axis=1)
