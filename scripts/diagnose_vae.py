@@ -47,15 +47,20 @@ RIDGE = 10.0  # the oracle's penalty: 300 frames against 257 unknowns per z dime
 CROSS_RIDGE = 1.0  # the cross-recording map's: thousands of frames need hardly any
 
 
+def with_constant(y: np.ndarray) -> np.ndarray:
+    """[y 1]: the codes with a constant column, for an affine map."""
+    return np.hstack([y, np.ones((len(y), 1))])
+
+
 def ridge(y: np.ndarray, z: np.ndarray, penalty: float) -> np.ndarray:
     """W of z ≈ [y 1] W by ridge regression (the constant's weight penalized alike: it is one of 257)."""
-    X = np.hstack([y, np.ones((len(y), 1))])
+    X = with_constant(y)
     return np.linalg.solve(X.T @ X + penalty * np.eye(X.shape[1]), X.T @ z)
 
 
 def ridge_r2(y_fit: np.ndarray, z_fit: np.ndarray, y: np.ndarray, z: np.ndarray, penalty: float) -> float:
     """r2 on (y, z) of the ridge map fit on (y_fit, z_fit)."""
-    return round(scores(z, np.hstack([y, np.ones((len(y), 1))]) @ ridge(y_fit, z_fit, penalty))["r2"], 4)
+    return round(scores(z, with_constant(y) @ ridge(y_fit, z_fit, penalty))["r2"], 4)
 
 
 def main() -> None:
@@ -110,7 +115,7 @@ def main() -> None:
         if train_mean is not None:
             out[f"{name}_r2_centered"] = r2(z, y - y.mean(axis=0) + train_mean)
             s_true = expression(path, frames)[ok]
-            s_pred = np.hstack([y, np.ones((len(y), 1))]) @ W_s
+            s_pred = with_constant(y) @ W_s
             out[f"{name}_parameter_r2"], out[f"{name}_z_r2_one_parameter_predicted"] = parameter_scores(s_true, s_pred)
         half = len(y) // 2
         out[f"{name}_oracle_r2"] = ridge_r2(y[:half], z[:half], y[half:], z[half:], RIDGE)
