@@ -18,7 +18,14 @@ other modality — a diagnosis the simulator allows, never training data), in Py
 - with `--train-real`, whether the real frames' codes hold z at all: a ridge map mu_y → z fit on those
   real recordings' codes with their z (the simulator writes it for real recordings too; a diagnosis,
   never training) and scored on the real recording — near 0 while A's own r2 is low says the encoder
-  reads no z from real frames, not that A reads it in the wrong place;
+  reads no z from real frames, not that A reads it in the wrong place; and the same with every
+  recording's codes and z centered on their own means (the real recording's z put back at the training
+  recordings' mean z): how much of z the codes hold once each person's offset is gone;
+- with both `--train-real` and `--train-synthetic`, r2 through A with the real training codes' mean
+  offset from the synthetic ones taken out (`real_r2_modality_offset`: A (y − (m_real − m_synthetic)));
+  with `--train-synthetic`, r2 with each recording's codes centered on the mean of the frames so far
+  (`_r2_causal_centered`: what a runtime that knew only the session's past could do) or on the whole
+  recording's (`_r2_centered`), the training synthetic frames' mean code put back;
 - with `--train-synthetic`, where z's error comes from: the 15 facial parameters (expression.csv)
   predicted from mu_y by a ridge regression fit on those training frames, their r2 on each recording,
   and z's r2 when one parameter at a time is the predicted one and the rest are true (through the
@@ -52,6 +59,16 @@ def with_constant(y: np.ndarray) -> np.ndarray:
     return np.hstack([y, np.ones((len(y), 1))])
 
 
+def centered(x: np.ndarray) -> np.ndarray:
+    """x minus its mean over the frames (axis 0)."""
+    return x - x.mean(axis=0)
+
+
+def running_mean(y: np.ndarray) -> np.ndarray:
+    """Row t: the mean of rows 0..t."""
+    return np.cumsum(y, axis=0) / np.arange(1, len(y) + 1)[:, None]
+
+
 def ridge(y: np.ndarray, z: np.ndarray, penalty: float) -> np.ndarray:
     """W of z ≈ [y 1] W by ridge regression (the constant's weight penalized alike: it is one of 257)."""
     X = with_constant(y)
@@ -61,6 +78,15 @@ def ridge(y: np.ndarray, z: np.ndarray, penalty: float) -> np.ndarray:
 def ridge_r2(y_fit: np.ndarray, z_fit: np.ndarray, y: np.ndarray, z: np.ndarray, penalty: float) -> float:
     """r2 on (y, z) of the ridge map fit on (y_fit, z_fit)."""
     return round(scores(z, with_constant(y) @ ridge(y_fit, z_fit, penalty))["r2"], 4)
+
+
+def centered_ridge_r2(y_each: list[np.ndarray], z_each: list[np.ndarray], y: np.ndarray, z: np.ndarray,
+                      penalty: float) -> float:
+    """r2 on (y, z) of the ridge map fit on recordings' codes and z each centered on its own recording's
+    mean; (y, z)'s codes centered on theirs and its z predicted about the fitting recordings' mean z
+    (the recording's own mean z is what a runtime does not know)."""
+    W = ridge(np.concatenate([centered(c) for c in y_each]), np.concatenate([centered(t) for t in z_each]), penalty)
+    return round(scores(z, np.concatenate(z_each).mean(axis=0) + with_constant(centered(y)) @ W)["r2"], 4)
 
 
 def main() -> None:
@@ -114,6 +140,7 @@ def main() -> None:
         out[f"{name}_code"] = code_and_reconstruction(model, config, frames, real)
         if train_mean is not None:
             out[f"{name}_r2_centered"] = r2(z, y - y.mean(axis=0) + train_mean)
+            out[f"{name}_r2_causal_centered"] = r2(z, y - running_mean(y) + train_mean)
             s_true = expression(path, frames)[ok]
             s_pred = with_constant(y) @ W_s
             out[f"{name}_parameter_r2"], out[f"{name}_z_r2_one_parameter_predicted"] = parameter_scores(s_true, s_pred)
@@ -121,12 +148,16 @@ def main() -> None:
         out[f"{name}_oracle_r2"] = ridge_r2(y[:half], z[:half], y[half:], z[half:], RIDGE)
         if real and args.train_real:
             fit = [encode(p, True) for p in args.train_real]
-            y_fit = np.concatenate([c for _, c in fit])
-            z_fit = np.concatenate([f.z for f, _ in fit]).astype(np.float64)
-            known = np.isfinite(z_fit).all(axis=1)
-            if not known.any():
+            y_each = [c[np.isfinite(f.z).all(axis=1)] for f, c in fit]
+            z_each = [f.z[np.isfinite(f.z).all(axis=1)].astype(np.float64) for f, _ in fit]
+            if not sum(map(len, z_each)):
                 raise SystemExit(f"--train-real {' '.join(args.train_real)}: no frame with ground-truth z")
-            out["real_cross_recording_ridge_r2"] = ridge_r2(y_fit[known], z_fit[known], y, z, CROSS_RIDGE)
+            out["real_cross_recording_ridge_r2"] = ridge_r2(np.concatenate(y_each), np.concatenate(z_each), y, z,
+                                                            CROSS_RIDGE)
+            out["real_cross_recording_ridge_r2_centered"] = centered_ridge_r2(y_each, z_each, y, z, CROSS_RIDGE)
+            if train_mean is not None:  # the real training codes' mean, every frame of them (no z needed)
+                real_mean = np.concatenate([c for _, c in fit]).mean(axis=0)
+                out["real_r2_modality_offset"] = r2(z, y - (real_mean - train_mean))
     # Pair each synthetic frame with the real frame nearest in time (within 4 ms).
     (ts, ys), (tr, yr) = codes["synthetic"], codes["real"]
     j = match_groundtruth(ts, tr, 4_000_000)

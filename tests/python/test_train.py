@@ -531,3 +531,14 @@ def test_diagnosis_reports_what_y_holds_and_what_the_decoder_gives_back(tmp_path
     assert diagnose.ridge_r2(y_fit, y_fit @ W + 3, y, y @ W + 3, diagnose.CROSS_RIDGE) > 0.999
     assert diagnose.ridge_r2(y_fit, rng.normal(size=(2000, 256)), y, rng.normal(size=(500, 256)),
                              diagnose.CROSS_RIDGE) < 0.0
+    # Codes that hold z linearly but sit at an offset of their own per recording (a person): one map
+    # over all recordings cannot take the offsets out; centered on each recording's mean it can.
+    z_each = [rng.normal(size=(300, 8)) for _ in range(6)]
+    y_each = [t @ W[:8, :8] + rng.normal(0, 20, size=8) for t in z_each]
+    z_new = rng.normal(size=(300, 8))
+    y_new = z_new @ W[:8, :8] + rng.normal(0, 20, size=8)
+    pooled = diagnose.ridge_r2(np.concatenate(y_each), np.concatenate(z_each), y_new, z_new, diagnose.CROSS_RIDGE)
+    assert pooled < 0.5
+    # (not 1: the new recording's mean z is not quite the others', which is what the map predicts about)
+    assert diagnose.centered_ridge_r2(y_each, z_each, y_new, z_new, diagnose.CROSS_RIDGE) > 0.98
+    np.testing.assert_allclose(diagnose.running_mean(np.array([[1.0], [3.0], [8.0]]))[:, 0], [1, 2, 4])
