@@ -17,10 +17,10 @@ other modality — a diagnosis the simulator allows, never training data), in Py
   pixel's training mean) — a decoder that reconstructs nothing of a modality leaves its codes to the KL;
 - with `--train-real`, whether the real frames' codes hold z at all: a ridge map mu_y → z fit on those
   real recordings' codes with their z (the simulator writes it for real recordings too; a diagnosis,
-  never training) and scored on the real recording — near 0 while A's own r2 is low says the encoder
-  reads no z from real frames, not that A reads it in the wrong place; and the same with every
-  recording's codes and z centered on their own means (the real recording's z put back at the training
-  recordings' mean z): how much of z the codes hold once each person's offset is gone;
+  never training) and scored on the real recording — near 0 says no one map over people reads z from
+  the real codes; and the same with every recording's codes and z centered on their own means (the
+  real recording's z put back at the training recordings' mean z): how much of z the codes hold once
+  each person's offset is gone (models/README.md, session 10: a third, where the first gives ~0);
 - with both `--train-real` and `--train-synthetic`, r2 through A with the real training codes' mean
   offset from the synthetic ones taken out (`real_r2_modality_offset`: A (y − (m_real − m_synthetic)));
   with `--train-synthetic`, r2 with each recording's codes centered on the mean of the frames so far
