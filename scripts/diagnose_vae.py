@@ -21,15 +21,15 @@ other modality — a diagnosis the simulator allows, never training data), in Py
   the real codes; and the same with every recording's codes and z centered on their own means (the
   real recording's z put back at the training recordings' mean z): how much of z the codes hold once
   each person's offset is gone (models/README.md, session 10: a third, where the first gives ~0);
-- with both `--train-real` and `--train-synthetic`, r2 through A with the real training codes' mean
-  offset from the synthetic ones taken out (`real_r2_modality_offset`: A (y − (m_real − m_synthetic)));
-  with `--train-synthetic`, r2 with each recording's codes centered on the mean of the frames so far
+- with `--train-synthetic`, r2 with each recording's codes centered on the mean of its frames so far
   (`_r2_causal_centered`: what a runtime that knew only the session's past could do) or on the whole
-  recording's (`_r2_centered`), the training synthetic frames' mean code put back;
-- with `--train-synthetic`, where z's error comes from: the 15 facial parameters (expression.csv)
-  predicted from mu_y by a ridge regression fit on those training frames, their r2 on each recording,
-  and z's r2 when one parameter at a time is the predicted one and the rest are true (through the
-  simulator's avatar map): 1 minus it is about what that parameter's error costs.
+  recording's (`_r2_centered`), the training synthetic frames' mean code put back; and where z's
+  error comes from: the 15 facial parameters (expression.csv) predicted from mu_y by a ridge regression
+  fit on those training frames, their r2 on each recording, and z's r2 when one parameter at a time is
+  the predicted one and the rest are true (through the simulator's avatar map): 1 minus it is about
+  what that parameter's error costs;
+- with both `--train-real` and `--train-synthetic`, r2 through A with the real training codes' mean
+  offset from the synthetic ones taken out (`real_r2_modality_offset`: A (y − (m_real − m_synthetic))).
 
   hmdtrack simulate --out EVAL_SYN --domain synthetic --seed 3000 --identity 9 --frames 600 --fps 15 --size 128x128
   .venv/bin/python scripts/diagnose_vae.py CHECKPOINT --real EVAL_REAL --synthetic EVAL_SYN [--train-synthetic S ...]
@@ -139,7 +139,7 @@ def main() -> None:
         out[f"{name}_r2"] = r2(z, y)
         out[f"{name}_code"] = code_and_reconstruction(model, config, frames, real)
         if train_mean is not None:
-            out[f"{name}_r2_centered"] = r2(z, y - y.mean(axis=0) + train_mean)
+            out[f"{name}_r2_centered"] = r2(z, centered(y) + train_mean)
             out[f"{name}_r2_causal_centered"] = r2(z, y - running_mean(y) + train_mean)
             s_true = expression(path, frames)[ok]
             s_pred = with_constant(y) @ W_s
