@@ -48,7 +48,7 @@ from hmdtrack_models.encoder import ROLES
 from hmdtrack_models.evaluate import scores
 from hmdtrack_models.sim.avatar import AvatarCode
 from hmdtrack_models.sim.expression import NAMES
-from hmdtrack_models.train import _seen, load_checkpoint
+from hmdtrack_models.train import _of_frames, _seen, _session_statistics, load_checkpoint
 
 RIDGE = 10.0  # the oracle's penalty: 300 frames against 257 unknowns per z dimension need one
 CROSS_RIDGE = 1.0  # the cross-recording map's: thousands of frames need hardly any
@@ -105,9 +105,9 @@ def main() -> None:
 
     def encode(path: str, real: bool):
         frames = load_recordings([path], config.inputs())
-        with torch.no_grad():
-            mu, _ = model.encoder(*(torch.from_numpy(frames.inputs[r]) for r in ROLES),
-                                  R=torch.full((len(frames),), float(real)))
+        with torch.no_grad():  # as the runtime encodes a session (with session normalization: causally)
+            mu, _ = model.encoder.encode_session({r: torch.from_numpy(frames.inputs[r]) for r in ROLES},
+                                                 R=torch.full((len(frames),), float(real)))
         return frames, mu.double().numpy()
 
     def expression(path: str, frames) -> np.ndarray:
@@ -176,8 +176,10 @@ def code_and_reconstruction(model, config, frames, real: bool) -> dict:
     over that target's mean square, on the frames as training prepares them without augmentation."""
     H = {r: torch.from_numpy(frames.inputs[r]) for r in ROLES}
     R = torch.full((len(frames),), float(real))
+    session = _session_statistics(model.encoder, frames) if config.session_normalization else None
     with torch.no_grad():
-        inputs, targets = _seen(model.encoder, H, torch.Generator().manual_seed(0), replace(config, augment=False))
+        inputs, targets = _seen(model.encoder, H, torch.Generator().manual_seed(0), replace(config, augment=False),
+                                _of_frames(session, frames.recording))
         out = model(inputs, R, sample=False, highpassed=True, targets=targets)
     sigma, spread = torch.exp(out["log_sigma"]).mean(0), out["mu"].std(0)
     error = {r: round(float(((out["H_hat"][r] - out["H"][r]) ** 2).mean() / (out["H"][r] ** 2).mean()), 3)

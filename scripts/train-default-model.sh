@@ -13,7 +13,7 @@
 set -eu
 OUT=${1:-build/default-model}
 HM=${HMDTRACK:-.venv/bin/hmdtrack}
-STEPS=${STEPS:-8000}
+STEPS=${STEPS:-6000}
 BASELINE_STEPS=${BASELINE_STEPS:-6000}
 WIDTH=${WIDTH:-16}
 JOBS=${JOBS:-$(nproc)}
@@ -37,12 +37,20 @@ done | xargs -r -P "$JOBS" -L 1 sh -c 'rm -rf "$0.tmp" && '"$HM"' simulate --out
 echo "data: $(( $(date +%s) - start )) s" >&2
 SYN=$(for k in $(seq 10 49); do printf '%s ' "$OUT/data/syn$k"; done)
 REAL=$(for k in $(seq 10 49); do printf '%s ' "$OUT/data/real$k"; done)
+# Both standardize each image with its session's statistics and train through white noise on the
+# standardized inputs (models/README.md, session 11).
+SESSION="--session-normalization --augment-input-noise 1 --lr-schedule cosine"
+# The two side by side, one torch thread each: this network's small convolutions run no faster on two
+# threads than on one (0.38 s a step for the VAE on two, 0.13-0.2 on one; models/README.md, session 11).
 # shellcheck disable=SC2086
 $HM train --real $REAL --synthetic $SYN --out "$OUT/vae" --steps "$STEPS" --batch 32 --lr 3e-4 --seed 0 \
-  --base-width "$WIDTH" --decoder-width 64 --lambda-a 5 --highpass-sigma 4 --checkpoint-every 500 --resume --quiet
+  --base-width "$WIDTH" --decoder-width 64 --lambda-a 5 --highpass-sigma 4 $SESSION --checkpoint-every 500 --resume \
+  --threads 1 --quiet &
+vae=$!
 # shellcheck disable=SC2086
 $HM train --baseline --synthetic $SYN --out "$OUT/baseline" --steps "$BASELINE_STEPS" --batch 32 --lr 1e-3 \
-  --seed 0 --base-width "$WIDTH" --highpass-sigma 4 --checkpoint-every 500 --resume --quiet
+  --seed 0 --base-width "$WIDTH" --highpass-sigma 4 $SESSION --checkpoint-every 500 --resume --threads 1 --quiet
+wait "$vae"
 echo "training: $(( $(date +%s) - start )) s" >&2
 rm -rf "$OUT/default" "$OUT/baseline-synthetic-only"
 $HM export "$OUT/vae/checkpoint.pt" --out "$OUT/default" --name default --int8 \

@@ -24,6 +24,7 @@ MODALITIES = ("synthetic", "real")  # the conditioning variable R of §5.1: 0 sy
 PIXEL_STD_FLOOR = 0.1  # in normalized input units (≈ 13 DN of 255): a pixel that hardly varies is not amplified
 LOG_FLOOR = 0.02  # default: added to intensities in [0, 1] before the log, so that dark pixels' noise is tamed
 CONTRAST_FLOOR = 0.03  # log units: local contrast normalization does not amplify a region flatter than this
+SESSION_FLOOR = 0.1  # log units: session normalization does not amplify a session whose images hardly vary
 
 
 def conv_output_side(side: int, kernel_size: int, layers: int = CONV_LAYERS) -> int:
@@ -113,6 +114,39 @@ def standardize_by_modality(x: torch.Tensor, mean: torch.Tensor, spread: torch.T
     return (x - mean[k]) / spread[k]
 
 
+def session_statistics(h: torch.Tensor, floor: float = SESSION_FLOOR) -> tuple[torch.Tensor, torch.Tensor]:
+    """One session's statistics of its transformed images h [N, 1, H, W]: (the per-pixel mean [1, 1, H, W],
+    the spread: sqrt(mean over pixels of the per-pixel variance + floor²), [1, 1, 1, 1])."""
+    mean = h.mean(dim=0, keepdim=True)
+    variance = (h * h).mean(dim=0, keepdim=True) - mean * mean
+    return mean, torch.sqrt(torch.clamp(variance, min=0.0).mean() + floor * floor).view(1, 1, 1, 1)
+
+
+def session_standardize(h: torch.Tensor, mean: torch.Tensor, square: torch.Tensor, frames: torch.Tensor,
+                        floor: float = SESSION_FLOOR) -> torch.Tensor:
+    """(h − m) / s with the statistics of the session's earlier frames and h itself: m and q the running
+    means of h and h² over the n earlier frames and this one, m = (n·mean + h) / (n + 1), q likewise from
+    `square`, s = sqrt(mean over pixels of max(q − m², 0) + floor²). h [N, 1, H, W] (each of the N frames
+    with the same earlier statistics), mean and square [1, 1, H, W], frames: n, a tensor of one element.
+    What the deployed encoder computes (the runtime keeps mean, square and n; docs/model-package.md)."""
+    n = frames.reshape(1, 1, 1, 1)
+    m = (n * mean + h) / (n + 1)
+    q = (n * square + h * h) / (n + 1)
+    # relu(v), not clamp(v, min=0): the same, and its ONNX export carries its shape.
+    variance = torch.relu(q - m * m).mean(dim=(1, 2, 3), keepdim=True)
+    return (h - m) / torch.sqrt(variance + floor * floor)
+
+
+def causal_session_standardize(h: torch.Tensor, floor: float = SESSION_FLOOR) -> torch.Tensor:
+    """`session_standardize` of every frame of one session h [N, 1, H, W] in time order, each with the
+    statistics of the frames up to it: what the runtime feeds the encoder frame after frame."""
+    count = torch.arange(1, len(h) + 1, dtype=h.dtype).view(-1, 1, 1, 1)
+    m = torch.cumsum(h.double(), dim=0) / count
+    q = torch.cumsum(h.double() * h.double(), dim=0) / count
+    variance = torch.clamp(q - m * m, min=0.0).mean(dim=(1, 2, 3), keepdim=True)
+    return ((h - m) / torch.sqrt(variance + floor * floor)).to(h.dtype)
+
+
 class HeadsetEncoder(nn.Module):
     """E(H_t) -> (mu_y, log sigma_y). Inputs are [N, 1, H, W] float tensors, normalized as the package says.
 
@@ -141,12 +175,24 @@ class HeadsetEncoder(nn.Module):
     strength is the albedo step or the shading across it, which the modalities disagree on (red lips
     against skin under visible light, hardly any step under IR), where its place and shape — the
     geometry — they share; normalized, a faint IR lip margin weighs as much as the rig's strong one.
+
+    With ``session_normalization`` the transformed image h is standardized with the statistics of its own
+    session instead of its modality's: x' = (h − m) / s, m the per-pixel mean of h over the session's
+    frames, s one spread per camera (the root of the per-pixel variances' mean, with a floor of
+    ``session_floor``). What stays the same through a session — the person's face, the headset's light on
+    it, where the headset sits — is taken out, in both modalities alike, and what is left is how the face
+    moves. Training standardizes each recording with its whole statistics (train._seen); the deployed
+    encoder with those of the frames so far, the current one included (`session_standardize`,
+    `encode_session`): the runtime keeps them (docs/model-package.md). One spread per camera, not one per
+    pixel: a static pixel of a dark real frame holds only the camera's noise, which per-pixel spreads
+    would raise to the moving edges' level. Measured in models/README.md (session 11).
     """
 
     def __init__(self, input_sizes: dict[str, tuple[int, int]] | None = None, base_width: int = 64,
                  latent_dim: int = 256, kernel_size: int = 4, highpass_sigma: float = 0.0,
                  contrast_sigma: float = 0.0, input_normalization: tuple[float, float] = (0.5, 0.5),
-                 log_floor: float = LOG_FLOOR):
+                 log_floor: float = LOG_FLOOR, session_normalization: bool = False,
+                 session_floor: float = SESSION_FLOOR):
         super().__init__()
         input_sizes = input_sizes or {role: (256, 256) for role in ROLES}
         if set(input_sizes) != set(ROLES):
@@ -158,6 +204,10 @@ class HeadsetEncoder(nn.Module):
         self.highpass_sigma = float(highpass_sigma)
         self.contrast_sigma = float(contrast_sigma)
         self.log_floor = float(log_floor)
+        self.session_normalization = bool(session_normalization)
+        self.session_floor = float(session_floor)
+        if not self.session_floor > 0:
+            raise ValueError(f"session_floor must be positive, got {session_floor}")
         if not self.log_floor > 0:
             raise ValueError(f"log_floor must be positive, got {log_floor}")
         self.input_normalization = (float(input_normalization[0]), float(input_normalization[1]))
@@ -220,7 +270,7 @@ class HeadsetEncoder(nn.Module):
             return x
         role = self._role_of(x, role, "log_highpass")
         mean, std = self.input_normalization
-        L = torch.log(torch.clamp(x * std + mean, min=0.0) + self.log_floor)
+        L = torch.log(torch.relu(x * std + mean) + self.log_floor)  # relu: a clamp at 0 whose export keeps shapes
         blurred = getattr(self, f"blur_rows_{role}") @ L @ getattr(self, f"blur_cols_{role}")
         return L - blurred
 
@@ -254,11 +304,26 @@ class HeadsetEncoder(nn.Module):
 
     def forward(self, mouth: torch.Tensor, eye_left: torch.Tensor, eye_right: torch.Tensor,
                 R: torch.Tensor | None = None):
+        """(mu_y, log sigma_y) of independent frames standardized by modality. A session-normalized encoder
+        needs its session's frames in order: `encode_session`."""
+        if self.session_normalization:
+            raise ValueError("this encoder standardizes each frame with its session's statistics: "
+                             "encode a session's frames in order with encode_session()")
         H = {"mouth": mouth, "eye_left": eye_left, "eye_right": eye_right}
         return self.encode_standardized({r: self.standardize(r, H[r], R) for r in ROLES})
+
+    def encode_session(self, H: dict[str, torch.Tensor], R: torch.Tensor | None = None):
+        """(mu_y, log sigma_y) of one session's frames H (role -> [N, 1, H, W], in time order) as the
+        runtime encodes them: with session normalization each frame standardized with the statistics of
+        the frames up to it (`causal_session_standardize`), otherwise by modality (R as in `forward`)."""
+        if not self.session_normalization:
+            return self(*(H[r] for r in ROLES), R=R)
+        return self.encode_standardized(
+            {r: causal_session_standardize(self.input_transform(H[r], r), self.session_floor) for r in ROLES})
 
     def config(self) -> dict:
         return {"input_sizes": {r: list(s) for r, s in self.input_sizes.items()}, "base_width": self.base_width,
                 "latent_dim": self.latent_dim, "kernel_size": self.kernel_size, "highpass_sigma": self.highpass_sigma,
                 "contrast_sigma": self.contrast_sigma, "input_normalization": list(self.input_normalization),
-                "log_floor": self.log_floor}
+                "log_floor": self.log_floor, "session_normalization": self.session_normalization,
+                "session_floor": self.session_floor}

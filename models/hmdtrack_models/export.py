@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from . import package
-from .encoder import ROLES, HeadsetEncoder
+from .encoder import ROLES, HeadsetEncoder, session_standardize
 
 OPSET = 17
 INT8_FILE = "encoder_int8.onnx"
@@ -20,22 +20,84 @@ CALIBRATION_FRAMES = 300  # real headset frames the int8 encoder's activation ra
 DEFAULT_NORMALIZATION = {"mean": 0.5, "std": 0.5}
 
 
+class SessionGraph(torch.nn.Module):
+    """The deployed graph of a session-normalized encoder. Inputs: the three images, then per role the
+    running means of the transformed image and of its square over the session's earlier frames
+    ([1, 1, H, W] each), then their number n ([1]); outputs: mu_y, log sigma_y, then each role's
+    transformed image (what the runtime adds to its running means after the run). Every frame of a batch
+    is standardized with the same earlier statistics and itself (encoder.session_standardize)."""
+
+    def __init__(self, encoder: HeadsetEncoder):
+        super().__init__()
+        self.encoder = encoder
+
+    def forward(self, *tensors: torch.Tensor):
+        images, frames = dict(zip(ROLES, tensors[:3])), tensors[-1]
+        stats = {r: (tensors[3 + 2 * k], tensors[4 + 2 * k]) for k, r in enumerate(ROLES)}
+        h = {r: self.encoder.input_transform(images[r], r) for r in ROLES}
+        x = {r: session_standardize(h[r], *stats[r], frames, self.encoder.session_floor) for r in ROLES}
+        mu, log_sigma = self.encoder.encode_standardized(x)
+        return (mu, log_sigma, *(h[r] for r in ROLES))
+
+
 def export_onnx(encoder: HeadsetEncoder, path: Path) -> None:
-    """Exports E with named inputs (one per role) and outputs mu_y, log_sigma_y; batch size is dynamic."""
+    """Exports E with named inputs (one per role) and outputs mu_y, log_sigma_y; batch size is dynamic. A
+    session-normalized encoder is exported as its SessionGraph, with the names of `package.session_names`."""
     encoder = encoder.eval()
     dummy = tuple(torch.zeros(1, 1, *encoder.input_sizes[r]) for r in ROLES)
-    axes = {name: {0: "batch"} for name in (*ROLES, package.MU_OUTPUT, package.LOG_SIGMA_OUTPUT)}
+    inputs, outputs = list(ROLES), [package.MU_OUTPUT, package.LOG_SIGMA_OUTPUT]
+    batched = [*ROLES, *outputs]
+    graph: torch.nn.Module = encoder
+    if encoder.session_normalization:
+        names = package.session_names(list(ROLES))
+        dummy = (*dummy, *(torch.zeros(1, 1, *encoder.input_sizes[r]) for r in ROLES for _ in range(2)),
+                 torch.zeros(1))
+        inputs += [names["inputs"][r][k] for r in ROLES for k in ("mean", "square")] + [names["frames"]]
+        outputs += [names["inputs"][r]["transformed"] for r in ROLES]
+        batched += [names["inputs"][r]["transformed"] for r in ROLES]
+        graph = SessionGraph(encoder)
     with torch.no_grad():
-        torch.onnx.export(encoder, dummy, str(path), input_names=list(ROLES),
-                          output_names=[package.MU_OUTPUT, package.LOG_SIGMA_OUTPUT],
-                          dynamic_axes=axes, opset_version=OPSET, do_constant_folding=True)
+        torch.onnx.export(graph, dummy, str(path), input_names=inputs, output_names=outputs,
+                          dynamic_axes={name: {0: "batch"} for name in batched}, opset_version=OPSET,
+                          do_constant_folding=True)
+
+
+def with_session_statistics(model: Path, feeds: list[dict], session: dict,
+                            image_names: dict[str, str]) -> list[dict]:
+    """Each feed of one session's frames (in order; role `r`'s image under `image_names[r]`) completed with
+    the session statistics the runtime would feed with it: running means of each transformed image and
+    its square over the earlier frames, and their number — from the float graph's own transformed
+    outputs, frame after frame."""
+    import onnxruntime
+
+    graph = onnxruntime.InferenceSession(str(model), providers=["CPUExecutionProvider"])
+    names = session["inputs"]
+    transformed = [names[r]["transformed"] for r in names]
+    mean = square = None
+    out = []
+    for n, feed in enumerate(feeds):
+        if mean is None:
+            mean = {r: np.zeros_like(feed[image_names[r]], dtype=np.float64) for r in names}
+            square = {r: np.zeros_like(feed[image_names[r]], dtype=np.float64) for r in names}
+        full = dict(feed)
+        for r in names:
+            full[names[r]["mean"]] = mean[r].astype(np.float32)
+            full[names[r]["square"]] = square[r].astype(np.float32)
+        full[session["frames"]] = np.array([n], np.float32)
+        for r, h in zip(names, graph.run(transformed, full)):
+            mean[r] = (n * mean[r] + h) / (n + 1)
+            square[r] = (n * square[r] + h.astype(np.float64) ** 2) / (n + 1)
+        out.append(full)
+    return out
 
 
 def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_recording: Path,
-                  frames: int = CALIBRATION_FRAMES) -> dict:
+                  frames: int = CALIBRATION_FRAMES, session: dict | None = None) -> dict:
     """A statically quantized copy of the encoder (ONNX Runtime's quantization tools): QDQ format,
     int8 weights per output channel, uint8 activations whose ranges are measured on real headset
-    frames of `calibration_recording`, preprocessed exactly as at run time. Returns what was done."""
+    frames of `calibration_recording`, preprocessed exactly as at run time (with `session`, the
+    manifest's session block, each frame fed with the statistics of the recording so far). Returns what
+    was done."""
     import hmdtrack
     import onnx
     from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
@@ -50,6 +112,8 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
     batches = []
     for frame in hmdtrack.HeadsetFrames(str(calibration_recording), spec):
         batches.append({i["name"]: frame["inputs"][i["role"]][None, None] for i in inputs})
+    if session is not None:
+        batches = with_session_statistics(float_model, batches, session, {i["role"]: i["name"] for i in inputs})
     if len(batches) < 10:
         raise hmdtrack.Error(f"{calibration_recording}: {len(batches)} complete headset frames; int8 calibration "
                              f"needs at least 10")
@@ -71,7 +135,7 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
     finally:
         pre.unlink(missing_ok=True)
     return {"format": "QDQ", "weights": "int8, per channel", "activations": "uint8, per tensor, min-max",
-            "float": "the fixed input transform (log high-pass, per-pixel standardization)",
+            "float": "the fixed input transform (log high-pass, standardization by modality or session)",
             "calibration_recording": str(calibration_recording), "calibration_frames": len(pick)}
 
 
@@ -106,11 +170,14 @@ def write_package(out: Path, encoder: HeadsetEncoder, A: np.ndarray, b: np.ndarr
     producer = {"tool": "hmdtrack_models.export", "torch": torch.__version__, "opset": OPSET,
                 "encoder": encoder.config()}
     int8_file = None
+    session = package.session_names(list(ROLES)) if encoder.session_normalization else None
     if int8_calibration is not None:
-        producer["int8"] = quantize_int8(out / package.ENCODER_FILE, out / INT8_FILE, inputs, int8_calibration)
+        producer["int8"] = quantize_int8(out / package.ENCODER_FILE, out / INT8_FILE, inputs, int8_calibration,
+                                         session=session)
         int8_file = INT8_FILE
     package.write_manifest(out, name=name, trained=trained, description=description, inputs=inputs,
-                           y_dim=encoder.latent_dim, z_dim=A.shape[0], producer=producer, int8_file=int8_file)
+                           y_dim=encoder.latent_dim, z_dim=A.shape[0], producer=producer, int8_file=int8_file,
+                           session=session)
     import hmdtrack  # the C++ loader is the one validator of packages
 
     hmdtrack.ModelPackage.load(str(out))

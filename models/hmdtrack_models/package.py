@@ -20,6 +20,18 @@ MU_OUTPUT = "mu_y"
 LOG_SIGMA_OUTPUT = "log_sigma_y"
 
 
+SESSION_FRAMES_INPUT = "session_frames"
+
+
+def session_names(roles: list[str]) -> dict:
+    """The manifest's `session` block of a session-normalized encoder whose images are fed under their
+    roles' names (docs/model-package.md): per role the graph inputs of the image's running statistics
+    and the graph output of its transformed image; the input of the number of earlier frames."""
+    return {"frames": SESSION_FRAMES_INPUT,
+            "inputs": {role: {"mean": f"{role}_session_mean", "square": f"{role}_session_square",
+                              "transformed": f"{role}_transformed"} for role in roles}}
+
+
 def sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -43,7 +55,8 @@ def write_regressor(root: Path, A: np.ndarray, b: np.ndarray) -> None:
 
 
 def write_manifest(root: Path, *, name: str, trained: bool, description: str, inputs: list[dict],
-                   y_dim: int, z_dim: int, producer: dict, int8_file: str | None = None) -> Path:
+                   y_dim: int, z_dim: int, producer: dict, int8_file: str | None = None,
+                   session: dict | None = None) -> Path:
     """Writes manifest.json for the files already in `root`, with their sha256."""
     manifest = {
         "format": FORMAT,
@@ -59,6 +72,8 @@ def write_manifest(root: Path, *, name: str, trained: bool, description: str, in
     }
     if int8_file is not None:
         manifest["encoder_int8"] = file_entry(root, int8_file)
+    if session is not None:
+        manifest["session"] = session
     path = root / MANIFEST
     path.write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
     return path

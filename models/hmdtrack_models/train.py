@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from .data import ROLES, FrameSet, load_recordings
-from .encoder import LOG_FLOOR, HeadsetEncoder, pixel_statistics
+from .encoder import LOG_FLOOR, HeadsetEncoder, pixel_statistics, session_statistics
 from .vae import (
     AUGMENT_GAIN,
     AUGMENT_ROTATION_DEG,
@@ -36,6 +36,7 @@ from .vae import (
     augment,
     gaussian_blur,
     illumination,
+    input_noise,
     loss_eq9,
     sensor_noise,
 )
@@ -81,6 +82,8 @@ class TrainConfig:
     augment_shift: float = AUGMENT_SHIFT  # augmentation: translation in ± this fraction of the image's side
     augment_scale: float = AUGMENT_SCALE  # augmentation: scale in 1 ± this
     augment_rotation: float = AUGMENT_ROTATION_DEG  # augmentation: rotation in ± this many degrees
+    session_normalization: bool = False  # HeadsetEncoder's: each recording standardized with its own statistics
+    augment_input_noise: float = 0.0  # augmentation: white noise of std ~ U(0, this) on each standardized input
 
     def inputs(self) -> list[dict]:
         return [{"role": r, "name": r, "width": self.input_size, "height": self.input_size, **NORMALIZATION}
@@ -92,12 +95,13 @@ def build_model(config: TrainConfig) -> TrackingVAE:
     encoder = HeadsetEncoder(sizes, base_width=config.base_width, kernel_size=config.kernel_size,
                              highpass_sigma=config.highpass_sigma, contrast_sigma=config.contrast_sigma,
                              input_normalization=(NORMALIZATION["mean"], NORMALIZATION["std"]),
-                             log_floor=config.log_floor)
+                             log_floor=config.log_floor, session_normalization=config.session_normalization)
     pool = config.decoder_pool
     decoder = HeadsetDecoder({r: (h // max(1, pool), w // max(1, pool)) for r, (h, w) in sizes.items()},
                              base_width=config.decoder_width, kernel_size=4, start_side=config.decoder_start)
-    return TrackingVAE(encoder, decoder, config.z_dim,
-                       separate_targets=config.decoder_target != "input" or config.decoder_blur > 0, target_pool=pool)
+    # D's targets are not the encoder's inputs where they are another image, blurred, or without the noise.
+    separate = config.decoder_target != "input" or config.decoder_blur > 0 or config.augment_input_noise > 0
+    return TrackingVAE(encoder, decoder, config.z_dim, separate_targets=separate, target_pool=pool)
 
 
 def _distributed(device: str) -> tuple[int, int]:
@@ -119,7 +123,8 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
               ("augment-blur", config.augment_blur, math.inf), ("contrast-sigma", config.contrast_sigma, math.inf),
               ("highpass-sigma", config.highpass_sigma, math.inf), ("lambda-y", config.lambda_y, math.inf),
               ("augment-noise", config.augment_noise, math.inf), ("augment-light", config.augment_light, math.inf),
-              ("decoder-blur", config.decoder_blur, math.inf))
+              ("decoder-blur", config.decoder_blur, math.inf),
+              ("augment-input-noise", config.augment_input_noise, math.inf))
     for name, value, top in ranges:
         if not 0 <= value < top:
             raise ValueError(f"train: --{name} must be at least 0 and below {top:g}, got {value:g}")
@@ -173,8 +178,10 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         step = state["step"]
-    else:
-        _measure_statistics(model, data, syn_idx, real_idx, config)
+    # Derived from the data, not saved: a resumed run measures them anew, the same.
+    session = _session_statistics(model.encoder, data) if config.session_normalization else None
+    if step == 0:
+        _measure_statistics(model, data, syn_idx, real_idx, config, session)
     trained = model
     if world > 1:
         # The baseline leaves the decoder out of its loss: DDP must not wait for its gradients.
@@ -201,7 +208,7 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
                 group["lr"] = learning_rate(config, step)
             batch = _batch(data, syn_idx, real_idx, config, g)
             H = {r: torch.from_numpy(batch["inputs"][r]).to(device) for r in ROLES}
-            H, targets = _seen(model.encoder, H, g, config)
+            H, targets = _seen(model.encoder, H, g, config, _of_frames(session, batch["recording"], device))
             z = torch.from_numpy(batch["z"]).to(device)
             R = torch.from_numpy(batch["real"].astype(np.float32)).to(device)
             optimizer.zero_grad()
@@ -250,7 +257,8 @@ def learning_rate(config: TrainConfig, step: int) -> float:
     return config.lr
 
 
-def _measure_statistics(model: TrackingVAE, data: FrameSet, syn_idx, real_idx, config: TrainConfig) -> None:
+def _measure_statistics(model: TrackingVAE, data: FrameSet, syn_idx, real_idx, config: TrainConfig,
+                        session: dict | None = None) -> None:
     """The buffers a run starts with, measured on its training frames."""
     # A regresses standardized z (TrackingVAE): z's per-dimension means spread far more than z varies
     # within a dimension, and its spread differs by dimension.
@@ -262,31 +270,73 @@ def _measure_statistics(model: TrackingVAE, data: FrameSet, syn_idx, real_idx, c
     # frames as augmentation moves them (the encoder sees them moved in training, and the headset's
     # slip moves them at run time: a pixel that is background in every frame as recorded is not in
     # every frame as seen). The baseline never sees a real frame: it standardizes real ones as synthetic.
+    # With session normalization the encoder's inputs are standardized already (each recording with its
+    # own statistics): its per-modality statistics stay the identity, D's targets' are measured.
     g_stats = torch.Generator().manual_seed(config.seed)
 
-    def statistics(role, x):
+    def statistics(role, idx):
         """Per-pixel statistics of the encoder's inputs and of D's targets (None: D's targets are the inputs)."""
         inputs, targets = [], []
         with torch.no_grad():
-            for i in range(0, len(x), 1024):
-                seen, target = _seen(model.encoder, {role: torch.from_numpy(x[i:i + 1024])}, g_stats, config)
+            for i in range(0, len(idx), 1024):
+                part = idx[i:i + 1024]
+                frames = None if session is None else {role: _of_frames(session, data.recording[part])[role]}
+                seen, target = _seen(model.encoder, {role: torch.from_numpy(data.inputs[role][part])}, g_stats, config,
+                                     frames)
                 inputs.append(seen[role].numpy())
                 targets.append(None if target is None else target[role].numpy())
         return pixel_statistics(np.concatenate(inputs)), (None if targets[0] is None else
                                                           pixel_statistics(np.concatenate(targets)))
 
     for role in ROLES:
-        synthetic = statistics(role, data.inputs[role][syn_idx])
-        real = statistics(role, data.inputs[role][real_idx]) if len(real_idx) else synthetic
+        synthetic = statistics(role, syn_idx)
+        real = statistics(role, real_idx) if len(real_idx) else synthetic
         for modality, (inputs, targets) in (("synthetic", synthetic), ("real", real)):
-            model.encoder.set_pixel_statistics(role, modality, *inputs)
+            if session is None:
+                model.encoder.set_pixel_statistics(role, modality, *inputs)
             if targets is not None:
+                if config.decoder_target == "input" and config.decoder_blur == 0:
+                    # D's target is the input before `augment_input_noise`: in the encoder's own units.
+                    targets = inputs if session is None else (np.zeros_like(inputs[0]), np.ones_like(inputs[1]))
                 model.set_target_statistics(role, modality, *targets)
 
 
-def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainConfig) -> tuple[dict, dict | None]:
+def _session_statistics(encoder: HeadsetEncoder, data: FrameSet) -> dict:
+    """Each training recording's session statistics (encoder.session_statistics of its transformed frames, as
+    recorded: a recording is a session, and the headset's slip is what augmentation adds within it):
+    role -> (means [K, 1, H, W], spreads [K, 1, 1, 1]) for the K recordings."""
+    out = {}
+    for role in ROLES:
+        means, spreads = [], []
+        for k in range(len(data.recordings)):
+            idx = np.nonzero(data.recording == k)[0]
+            if len(idx) == 0:  # no complete headset frame: nothing of it is ever drawn
+                means.append(torch.zeros(1, 1, *data.inputs[role].shape[2:]))
+                spreads.append(torch.ones(1, 1, 1, 1))
+                continue
+            with torch.no_grad():
+                h = torch.cat([encoder.input_transform(torch.from_numpy(data.inputs[role][idx[i:i + 1024]]), role)
+                               for i in range(0, len(idx), 1024)])
+                mean, spread = session_statistics(h, encoder.session_floor)
+            means.append(mean)
+            spreads.append(spread)
+        out[role] = (torch.cat(means), torch.cat(spreads))
+    return out
+
+
+def _of_frames(session: dict | None, recording: np.ndarray, device: torch.device | None = None) -> dict | None:
+    """The session statistics of each frame of a batch (by its recording), role -> (mean, spread)."""
+    if session is None:
+        return None
+    k = torch.from_numpy(np.asarray(recording, dtype=np.int64))
+    return {r: (m[k].to(device), s[k].to(device)) for r, (m, s) in session.items()}
+
+
+def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainConfig,
+          session: dict | None = None) -> tuple[dict, dict | None]:
     """Images as the encoder's standardization takes them in training: through the encoder's input
-    transform (log high-pass, local contrast, where it has them), then augmented — after it, so that
+    transform (log high-pass, local contrast, where it has them; with `session`, each frame's session
+    statistics role -> (mean, spread), then standardized with them), then augmented — after it, so that
     the moved image's border is no edge and the gain acts on the log-contrast, which a gain on the
     intensity would not change. Returns (inputs, D's targets): with `decoder_target` "highpass" the
     targets are the log high-passed images before the local contrast normalization, moved with them
@@ -299,7 +349,9 @@ def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainCon
     its intensities show. Neither target moved r2; D reconstructed no more of the real frames
     (models/README.md, session 8). Otherwise None, D reconstructs the inputs. With `decoder_blur`
     the targets are blurred: the sensor's noise is white, and the blur takes most of it out of what D
-    is asked to reconstruct (measured in models/README.md, session 7: r2 did not change)."""
+    is asked to reconstruct (measured in models/README.md, session 7: r2 did not change). With
+    `augment_input_noise` white noise is added to the inputs last (`input_noise`), and D's targets are
+    the inputs before it."""
     two = config.decoder_target != "input"
     X = {}
     for r, x in H.items():
@@ -310,6 +362,8 @@ def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainCon
             x = sensor_noise(x, config.augment_noise, g, mean=NORMALIZATION["mean"], std=NORMALIZATION["std"])
         hp = encoder.log_highpass(x, r)
         seen = encoder.local_contrast(hp, r)
+        if session is not None:
+            seen = (seen - session[r][0]) / session[r][1]
         if config.decoder_target == "highpass":
             seen = torch.cat([seen, hp], dim=1)
         elif config.decoder_target == "clean":
@@ -326,6 +380,9 @@ def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainCon
     inputs, targets = ({r: x[:, :1] for r, x in X.items()}, {r: x[:, 1:] for r, x in X.items()}) if two else (X, None)
     if config.decoder_blur > 0:
         targets = {r: gaussian_blur(x, config.decoder_blur) for r, x in (targets or inputs).items()}
+    if config.augment and config.augment_input_noise > 0:
+        targets = inputs if targets is None else targets
+        inputs = {r: input_noise(x, config.augment_input_noise, g) for r, x in inputs.items()}
     return inputs, targets
 
 
@@ -335,7 +392,8 @@ def _batch(data: FrameSet, syn_idx, real_idx, config: TrainConfig, g: torch.Gene
     pick_s = syn_idx[torch.randint(len(syn_idx), (config.batch - n_real,), generator=g).numpy()]
     pick_r = real_idx[torch.randint(len(real_idx), (n_real,), generator=g).numpy()] if n_real else pick_s[:0]
     idx = np.concatenate([pick_s, pick_r])
-    return {"inputs": {r: data.inputs[r][idx] for r in ROLES}, "z": data.z[idx], "real": data.real[idx]}
+    return {"inputs": {r: data.inputs[r][idx] for r in ROLES}, "z": data.z[idx], "real": data.real[idx],
+            "recording": data.recording[idx]}
 
 
 def _save(path: Path, model, optimizer, step, config):

@@ -13,6 +13,7 @@ import numpy as np
 import torch
 
 from .data import ROLES, load_recordings
+from .encoder import causal_session_standardize
 from .train import load_checkpoint
 
 TILE = 96  # pixels per image in the grid
@@ -39,8 +40,9 @@ def translate(checkpoint: str | Path, recording: str | Path, out: str | Path, fr
     H = {r: torch.from_numpy(data.inputs[r][pick]) for r in ROLES}
     R_own = torch.full((len(pick),), float(real))
     enc = model.encoder
-    with torch.no_grad():
-        mu, _ = enc(*(H[r] for r in ROLES), R=R_own)
+    with torch.no_grad():  # the recording is one session: every frame is encoded, as the runtime would
+        everything = {r: torch.from_numpy(data.inputs[r]) for r in ROLES}
+        mu = enc.encode_session(everything, R=torch.full((len(data),), float(real)))[0][torch.from_numpy(pick)]
         # D decodes standardized images (HeadsetEncoder.standardize): undone with the statistics of
         # the modality decoded to, so the other modality's row shows its own light.
         k_own, k_other = int(real), 1 - int(real)
@@ -51,8 +53,12 @@ def translate(checkpoint: str | Path, recording: str | Path, out: str | Path, fr
 
         own = undo(model.decoder(mu, R_own), k_own)
         other = undo(model.decoder(mu, 1 - R_own), k_other)
-        shown = {r: enc.input_transform(H[r], r) for r in ROLES}
-    if enc.highpass_sigma > 0:  # no fixed range: each camera's from its inputs
+        if enc.session_normalization:  # D's units: the images standardized with their session's statistics
+            shown = {r: causal_session_standardize(enc.input_transform(everything[r], r), enc.session_floor)[
+                torch.from_numpy(pick)] for r in ROLES}
+        else:
+            shown = {r: enc.input_transform(H[r], r) for r in ROLES}
+    if enc.highpass_sigma > 0 or enc.session_normalization:  # no fixed range: each camera's from its inputs
         ranges = {r: tuple(np.percentile(shown[r].numpy(), (1, 99))) for r in ROLES}
     else:  # the normalized inputs' range, intensities 0-1
         norm = config.inputs()[0]

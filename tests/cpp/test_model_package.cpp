@@ -124,6 +124,48 @@ TEST(Manifest, Rejections) {
   EXPECT_NE(parse_error([](std::string& s) { s = "[1, 2]"; }).find("expected a map"), std::string::npos);
 }
 
+// The block of a session-normalized encoder (docs/model-package.md), added after the regressor.
+void add_session(std::string& s, const std::string& block) {
+  const std::string b_entry = R"("sha256": ")" + kZeros + R"("}})";
+  replace(s, b_entry, b_entry + R"(, "session": )" + block);
+}
+
+const char* kSession = R"({"frames": "n",
+  "inputs": {"mouth": {"mean": "m_mean", "square": "m_sq", "transformed": "m_h"},
+             "eye_left": {"mean": "l_mean", "square": "l_sq", "transformed": "l_h"},
+             "eye_right": {"mean": "r_mean", "square": "r_sq", "transformed": "r_h"}}})";
+
+TEST(Manifest, SessionBlock) {
+  EXPECT_FALSE(parse_manifest(manifest(kZeros, kZeros, kZeros), "manifest.json").session.has_value());
+  const ModelManifest m = parse_manifest(manifest(kZeros, kZeros, kZeros, [](std::string& s) { add_session(s, kSession); }),
+                                         "manifest.json");
+  ASSERT_TRUE(m.session.has_value());
+  EXPECT_EQ(m.session->frames, "n");
+  EXPECT_EQ(m.session->mean[static_cast<std::size_t>(CameraRole::eye_left)], "l_mean");
+  EXPECT_EQ(m.session->square[static_cast<std::size_t>(CameraRole::mouth)], "m_sq");
+  EXPECT_EQ(m.session->transformed[static_cast<std::size_t>(CameraRole::eye_right)], "r_h");
+}
+
+TEST(Manifest, SessionBlockRejections) {
+  auto with = [](const std::string& from, const std::string& to) {
+    return parse_error([&](std::string& s) {
+      std::string block = kSession;
+      if (!from.empty()) replace(block, from, to);
+      add_session(s, block);
+    });
+  };
+  EXPECT_EQ(with("", ""), "(no error)");
+  EXPECT_NE(with(R"("square": "m_sq")", R"("square": "m_mean")").find("field 'session.inputs.mouth.square': 'm_mean': graph names must be"),
+            std::string::npos);
+  EXPECT_NE(with(R"("frames": "n")", R"("frames": "mu_y")").find("field 'session.frames'"), std::string::npos);
+  EXPECT_NE(with(R"("transformed": "r_h")", R"("transformed": "eye_left")").find("field 'session.inputs.eye_right.transformed'"),
+            std::string::npos);
+  EXPECT_NE(with(R"("eye_right": {"mean": "r_mean", "square": "r_sq", "transformed": "r_h"})", R"("nose": {})")
+                .find("session.inputs.eye_right"), std::string::npos);
+  EXPECT_NE(with(R"("mean": "l_mean", )", "").find("field 'session.inputs.eye_left.mean': missing"), std::string::npos);
+  EXPECT_NE(parse_error([](std::string& s) { add_session(s, "[1]"); }).find("session"), std::string::npos);
+}
+
 TEST(Manifest, BadSha256Text) {
   try {
     parse_manifest(manifest("XYZ", kZeros, kZeros), "manifest.json");

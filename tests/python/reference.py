@@ -65,14 +65,29 @@ def run(recording: Path, model: Path) -> list[tuple[int, np.ndarray]]:
     A = np.load(model / manifest["regressor"]["A"]["file"]).astype(np.float64)
     b = np.load(model / manifest["regressor"]["b"]["file"]).astype(np.float64)
     dirs = camera_dirs(recording)
+    # A session-normalized encoder (docs/model-package.md): the running means of each image's transformed
+    # version and its square over the frames so far, fed with every frame and updated from its output.
+    stats = manifest.get("session")
+    sums = {r: (0.0, 0.0) for r in ROLES}
     out = []
-    for s in complete_sets(recording):
+    for n, s in enumerate(complete_sets(recording)):
         feed = {}
         for r in ROLES:
             img = cv2.imread(str(dirs[r] / "data" / s[r][1]), cv2.IMREAD_UNCHANGED)
             i = inputs[r]
             x = preprocess(img, i["width"], i["height"], i["normalization"]["mean"], i["normalization"]["std"])
             feed[i["name"]] = x[None, None]
-        mu = session.run([manifest["encoder"]["outputs"]["mu"]], feed)[0][0]
-        out.append((s["mouth"][0], A @ mu.astype(np.float64) + b))
+            if stats:
+                names = stats["inputs"][r]
+                feed[names["mean"]] = np.broadcast_to(sums[r][0] / max(n, 1), x[None, None].shape).astype(np.float32)
+                feed[names["square"]] = np.broadcast_to(sums[r][1] / max(n, 1), x[None, None].shape).astype(np.float32)
+        if stats:
+            feed[stats["frames"]] = np.array([n], np.float32)
+        wanted = [manifest["encoder"]["outputs"]["mu"]] + ([stats["inputs"][r]["transformed"] for r in ROLES]
+                                                           if stats else [])
+        mu, *transformed = session.run(wanted, feed)
+        for r, h in zip(ROLES, transformed):
+            h = h.astype(np.float64)
+            sums[r] = (sums[r][0] + h, sums[r][1] + h * h)
+        out.append((s["mouth"][0], A @ mu[0].astype(np.float64) + b))
     return out

@@ -301,9 +301,16 @@ NB_MODULE(_core, m) {
           }, "image"_a, "The encoder input tensor for this image, float32 [H, W].");
 
   nb::class_<Encoder>(m, "Encoder", "The headset encoder run by ONNX Runtime from the C++ core.")
-      .def("__init__", [](Encoder* self, const ModelPackage& p, int threads, bool int8, const std::string& provider) {
-            new (self) Encoder(p, EncoderOptions{threads, int8, provider});
-          }, "package"_a, "intra_op_threads"_a = 0, "int8"_a = false, "provider"_a = "cpu")
+      .def("__init__", [](Encoder* self, const ModelPackage& p, int threads, bool int8, const std::string& provider,
+                          int session_horizon) {
+            EncoderOptions options{threads, int8, provider};
+            options.session_horizon = session_horizon;
+            new (self) Encoder(p, options);
+          }, "package"_a, "intra_op_threads"_a = 0, "int8"_a = false, "provider"_a = "cpu", "session_horizon"_a = 0)
+      .def_prop_ro("session_normalized", &Encoder::session_normalized,
+                   "whether run() standardizes each frame with the statistics of the session's frames so far")
+      .def_prop_ro("session_frames", &Encoder::session_frames, "frames in the session's statistics")
+      .def("reset_session", &Encoder::reset_session, "Forget the session's statistics: the next run() starts a new one.")
       .def_prop_ro("provider", &Encoder::provider, "the execution provider in use (cpu after a fallback)")
       .def_prop_ro("fallback_reason", &Encoder::fallback_reason, "why the requested provider is not in use")
       .def("run", [](Encoder& e, Tensor mouth, Tensor eye_left, Tensor eye_right) {
@@ -636,6 +643,8 @@ NB_MODULE(_core, m) {
             drop_lent_arrays();
           })
       .def_prop_ro("finished", &LiveTracker::finished)
+      .def("reset_session", &LiveTracker::reset_session,
+           "Start a new session of a session-normalized encoder with the next headset frame (a new wearer).")
       .def_prop_ro("inference_cpu", [](const LiveTracker& t) -> std::optional<int> {
             const int cpu = t.inference_cpu();
             return cpu >= 0 ? std::optional<int>(cpu) : std::nullopt;

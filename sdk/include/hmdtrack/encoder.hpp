@@ -3,6 +3,7 @@
 /// @brief The headset encoder E (paper §5.1) run by ONNX Runtime, and the regressor z = A mu_y + b.
 #pragma once
 
+#include <cstdint>
 #include <memory>
 #include <string>
 #include <vector>
@@ -24,11 +25,20 @@ struct EncoderOptions {
   /// Sets of input and output tensors: with two, one can be written and read while the encoder runs
   /// on the other (the live tracker's preprocessing and delivery overlap inference so).
   int slots = 1;
+  /// A session-normalized encoder's statistics (docs/model-package.md): 0 weighs every frame since the
+  /// session began alike; N > 0 forgets exponentially, each new frame weighing 1 / (N + 1) once N frames
+  /// are in — for long sessions in which the headset may be put on anew.
+  int session_horizon = 0;
 };
 
 /// @brief One ONNX Runtime session over preallocated input and output tensors: the caller writes
 /// the inputs of a slot in place (input()), run() fills that slot's mu() and log_sigma(). Nothing is
 /// allocated per run.
+///
+/// A session-normalized encoder (the package's manifest has `session`) standardizes each frame with
+/// the statistics of the session's frames so far, which the Encoder keeps: run() feeds them to the graph
+/// and adds the frame to them. Runs must then come in the frames' order (any slots); reset_session()
+/// starts a new session.
 class Encoder {
  public:
   Encoder(const ModelPackage& package, const EncoderOptions& options = {});
@@ -46,6 +56,13 @@ class Encoder {
   const float* mu(int slot = 0) const;
   const float* log_sigma(int slot = 0) const;
   int y_dim() const;
+  /// Whether the encoder standardizes frames with their session's statistics.
+  bool session_normalized() const;
+  /// Forgets the session's statistics: the next run starts a new session (a new wearer, the headset put
+  /// on again). Not during a run.
+  void reset_session();
+  /// Frames in the session's statistics (0 for an encoder without session normalization).
+  std::int64_t session_frames() const;
   /// The execution provider the session runs on (cpu after a fallback).
   const std::string& provider() const;
   /// Why the requested provider is not the one used; empty when it is.

@@ -162,6 +162,10 @@ class LiveTracker {
   /// The newest result so far; false before the first.
   bool latest(LiveResult& out) const;
   LiveStats stats() const;
+  /// Starts a new session of a session-normalized encoder (docs/model-package.md): the set encoded next
+  /// is standardized with no earlier frames' statistics — call it when the headset is put on, or given
+  /// to another wearer. Any thread, any time; nothing for other encoders.
+  void reset_session();
   /// The CPU the inference thread was pinned to by start(), or kAnyCpu.
   int inference_cpu() const;
   const ModelManifest& manifest() const;

@@ -5,6 +5,7 @@
 /// manifest.json that says how to feed and read them.
 #pragma once
 
+#include <array>
 #include <filesystem>
 #include <optional>
 #include <string>
@@ -36,6 +37,17 @@ struct PackageFile {
   std::string sha256;  ///< lowercase hex
 };
 
+/// @brief The graph names through which a session-normalized encoder gets its session's statistics
+/// (docs/model-package.md, "Session normalization"): the encoder standardizes each frame's transformed
+/// image h with the running means of h and h² over the session's earlier frames, which the runtime feeds
+/// and updates from h after every run. Arrays are indexed by CameraRole.
+struct SessionIO {
+  std::string frames;                      ///< input [1]: n, the number of earlier frames
+  std::array<std::string, 3> mean;         ///< input [1, 1, H, W]: running mean of h
+  std::array<std::string, 3> square;       ///< input [1, 1, H, W]: running mean of h²
+  std::array<std::string, 3> transformed;  ///< output [N, 1, H, W]: this frame's h
+};
+
 /// @brief What manifest.json says, after validation.
 struct ModelManifest {
   static constexpr int kFormatVersion = 1;
@@ -53,6 +65,7 @@ struct ModelManifest {
   int z_dim = 0;
   PackageFile regressor_A;  ///< .npy float32 [z_dim, y_dim]
   PackageFile regressor_b;  ///< .npy float32 [z_dim]
+  std::optional<SessionIO> session;  ///< present when the encoder is session-normalized
 
   const ModelInput& input(CameraRole role) const { return inputs.at(static_cast<std::size_t>(role)); }
 };

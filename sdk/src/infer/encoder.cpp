@@ -86,19 +86,59 @@ struct Encoder::Impl {
   std::string path;
   Ort::Session session{nullptr};
   Ort::MemoryInfo memory{nullptr};
-  std::vector<std::array<std::vector<float>, 3>> inputs;  // per slot, per role
-  std::vector<std::array<std::vector<float>, 2>> outputs;  // per slot: mu_y, log sigma_y
-  std::vector<std::string> input_names;  // in role order
+  // Per slot, the tensors' buffers in the order the graph is called with. Inputs: the three images (by
+  // role), then with session normalization each role's running mean and square of its transformed image
+  // (kMean + 2 role, kSquare + 2 role) and the number of earlier frames (kFrames). Outputs: mu_y, log
+  // sigma_y, then with session normalization each role's transformed image (kTransformed + role).
+  std::vector<std::vector<std::vector<float>>> inputs;
+  std::vector<std::vector<std::vector<float>>> outputs;
+  std::vector<std::string> input_names;
   std::vector<const char*> input_name_ptrs;
-  std::array<std::string, 2> output_names;
-  std::array<const char*, 2> output_name_ptrs{};
-  std::vector<std::vector<Ort::Value>> input_values;  // per slot, in input-name order
-  std::vector<std::vector<Ort::Value>> output_values;  // per slot: mu_y, log sigma_y
+  std::vector<std::string> output_names;
+  std::vector<const char*> output_name_ptrs;
+  std::vector<std::vector<Ort::Value>> input_values;  // per slot
+  std::vector<std::vector<Ort::Value>> output_values;  // per slot
   int y_dim = 0;
   std::string provider = "cpu";
   std::string fallback_reason;
+  // The session's statistics: running means of each role's transformed image and of its square over
+  // `frames` frames, in double (a float mean of h² drifts over hours of frames).
+  bool session_normalized = false;
+  int horizon = 0;
+  std::int64_t frames = 0;
+  std::array<std::vector<double>, 3> mean, square;
+
+  static constexpr std::size_t kMean = 3, kSquare = 4, kFrames = 9, kTransformed = 2;
 
   [[noreturn]] void fail(const std::string& message) const { throw Error(path + ": " + message); }
+
+  /// Writes the session's statistics into a slot's inputs, as the graph takes them.
+  void feed_session(std::size_t slot) {
+    std::vector<std::vector<float>>& in = inputs[slot];
+    for (std::size_t r = 0; r < kHeadsetRoles.size(); ++r) {
+      std::copy(mean[r].begin(), mean[r].end(), in[kMean + 2 * r].begin());
+      std::copy(square[r].begin(), square[r].end(), in[kSquare + 2 * r].begin());
+    }
+    in[kFrames][0] = static_cast<float>(weight_of_past());
+  }
+
+  /// n of the graph's m = (n·mean + h) / (n + 1): the earlier frames, or the horizon once it is reached.
+  std::int64_t weight_of_past() const { return horizon > 0 ? std::min<std::int64_t>(frames, horizon) : frames; }
+
+  /// Adds the frame just run on `slot` (its transformed images) to the statistics, with the weight the
+  /// graph gave it, so that they stay what the graph standardized the frame with.
+  void add_to_session(std::size_t slot) {
+    const auto n = static_cast<double>(weight_of_past());
+    for (std::size_t r = 0; r < kHeadsetRoles.size(); ++r) {
+      const std::vector<float>& h = outputs[slot][kTransformed + r];
+      for (std::size_t p = 0; p < h.size(); ++p) {
+        const double v = h[p];
+        mean[r][p] = (n * mean[r][p] + v) / (n + 1.0);
+        square[r][p] = (n * square[r][p] + v * v) / (n + 1.0);
+      }
+    }
+    ++frames;
+  }
 };
 
 Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : impl_(std::make_unique<Impl>()) {
@@ -106,6 +146,9 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
   const ModelManifest& m = package.manifest();
   d.path = package.encoder_path(options.int8).string();
   d.y_dim = m.y_dim;
+  d.session_normalized = m.session.has_value();
+  if (options.session_horizon < 0) throw Error("EncoderOptions: session_horizon must be 0 (all frames) or positive");
+  d.horizon = options.session_horizon;
   try {
     Ort::Env& env = detail::ort_env();
     d.memory = Ort::MemoryInfo::CreateCpu(OrtArenaAllocator, OrtMemTypeDefault);
@@ -133,51 +176,88 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
     }
     d.session = Ort::Session(env, d.path.c_str(), so);
 
-    // The graph must take exactly the manifest's inputs, each [N, 1, H, W] with N = 1 or dynamic.
+    // What the graph must take, in call order, with each tensor's shape (a batch axis of -1 may also be 1).
+    struct Tensor {
+      std::string name;
+      std::vector<int64_t> shape;
+    };
+    std::vector<Tensor> want_in, want_out;
+    for (const ModelInput& in : m.inputs) want_in.push_back({in.name, {-1, 1, in.height, in.width}});
+    want_out.push_back({m.mu_output, {-1, m.y_dim}});
+    want_out.push_back({m.log_sigma_output, {-1, m.y_dim}});
+    if (m.session) {
+      for (const ModelInput& in : m.inputs) {
+        const auto r = static_cast<std::size_t>(in.role);
+        want_in.push_back({m.session->mean[r], {1, 1, in.height, in.width}});
+        want_in.push_back({m.session->square[r], {1, 1, in.height, in.width}});
+      }
+      want_in.push_back({m.session->frames, {1}});
+      for (const ModelInput& in : m.inputs) {
+        want_out.push_back({m.session->transformed[static_cast<std::size_t>(in.role)], {-1, 1, in.height, in.width}});
+      }
+    }
+    const char* listed = m.session ? "manifest.json's 'inputs' and 'session'" : "manifest.json's 'inputs'";
+
+    // The graph must take exactly those inputs, each of its shape.
     const std::size_t n_inputs = d.session.GetInputCount();
-    if (n_inputs != m.inputs.size()) {
-      d.fail("the encoder has " + std::to_string(n_inputs) + " inputs, manifest.json lists " + std::to_string(m.inputs.size()));
+    if (n_inputs != want_in.size()) {
+      d.fail("the encoder has " + std::to_string(n_inputs) + " inputs, " + listed + " list " + std::to_string(want_in.size()));
     }
     Ort::AllocatorWithDefaultOptions allocator;
     for (std::size_t i = 0; i < n_inputs; ++i) {
       const std::string name = d.session.GetInputNameAllocated(i, allocator).get();
-      auto it = std::find_if(m.inputs.begin(), m.inputs.end(), [&](const ModelInput& in) { return in.name == name; });
-      if (it == m.inputs.end()) d.fail("graph input '" + name + "' is not in manifest.json's 'inputs'");
+      auto it = std::find_if(want_in.begin(), want_in.end(), [&](const Tensor& t) { return t.name == name; });
+      if (it == want_in.end()) d.fail("graph input '" + name + "' is not in " + listed);
       const std::vector<int64_t> shape = d.session.GetInputTypeInfo(i).GetTensorTypeAndShapeInfo().GetShape();
-      const bool ok = shape.size() == 4 && (shape[0] == 1 || shape[0] < 0) && shape[1] == 1 && shape[2] == it->height && shape[3] == it->width;
+      bool ok = shape.size() == it->shape.size();
+      for (std::size_t k = 0; ok && k < shape.size(); ++k) {
+        ok = shape[k] == it->shape[k] || (k == 0 && (shape[0] < 0 || shape[0] == 1) && it->shape[0] <= 1);
+      }
       if (!ok) {
-        d.fail("graph input '" + name + "' has shape " + shape_string(shape) + ", manifest.json says [1, 1, " + std::to_string(it->height) +
-               ", " + std::to_string(it->width) + "]");
+        std::vector<int64_t> said = it->shape;
+        if (!said.empty() && said[0] < 0) said[0] = 1;
+        d.fail("graph input '" + name + "' has shape " + shape_string(shape) + ", manifest.json says " + shape_string(said));
       }
     }
     std::vector<std::string> outputs;
     for (std::size_t i = 0; i < d.session.GetOutputCount(); ++i) outputs.emplace_back(d.session.GetOutputNameAllocated(i, allocator).get());
-    d.output_names = {m.mu_output, m.log_sigma_output};
-    for (const std::string& want : d.output_names) {
-      if (std::find(outputs.begin(), outputs.end(), want) == outputs.end()) d.fail("the encoder has no output '" + want + "' (manifest.json encoder.outputs)");
+    for (const Tensor& want : want_out) {
+      if (std::find(outputs.begin(), outputs.end(), want.name) == outputs.end()) {
+        d.fail("the encoder has no output '" + want.name + "' (" + (m.session ? "manifest.json encoder.outputs or session" : "manifest.json encoder.outputs") + ")");
+      }
     }
 
-    const std::array<int64_t, 2> out_shape{1, m.y_dim};
     if (options.slots < 1) throw Error("EncoderOptions: slots must be at least 1");
-    d.inputs.resize(static_cast<std::size_t>(options.slots));
-    d.input_values.resize(d.inputs.size());
-    d.outputs.resize(d.inputs.size());
-    d.output_values.resize(d.inputs.size());
-    for (const ModelInput& in : m.inputs) d.input_names.push_back(in.name);
-    for (std::size_t slot = 0; slot < d.inputs.size(); ++slot) {
+    const auto slots = static_cast<std::size_t>(options.slots);
+    d.inputs.resize(slots);
+    d.input_values.resize(slots);
+    d.outputs.resize(slots);
+    d.output_values.resize(slots);
+    for (const Tensor& t : want_in) d.input_names.push_back(t.name);
+    for (const Tensor& t : want_out) d.output_names.push_back(t.name);
+    auto bind = [&d](std::vector<std::vector<float>>& buffers, std::vector<Ort::Value>& values, std::vector<int64_t> shape) {
+      if (shape[0] < 0) shape[0] = 1;
+      std::size_t size = 1;
+      for (int64_t k : shape) size *= static_cast<std::size_t>(k);
+      buffers.emplace_back(size, 0.0f);
+      values.push_back(Ort::Value::CreateTensor<float>(d.memory, buffers.back().data(), size, shape.data(), shape.size()));
+    };
+    for (std::size_t slot = 0; slot < slots; ++slot) {
+      // Reserved first: the tensors point into the buffers, which must not move.
+      d.inputs[slot].reserve(want_in.size());
+      d.outputs[slot].reserve(want_out.size());
+      for (const Tensor& t : want_in) bind(d.inputs[slot], d.input_values[slot], t.shape);
+      for (const Tensor& t : want_out) bind(d.outputs[slot], d.output_values[slot], t.shape);
+    }
+    if (m.session) {
       for (const ModelInput& in : m.inputs) {
-        std::vector<float>& buffer = d.inputs[slot][static_cast<std::size_t>(in.role)];
-        buffer.assign(static_cast<std::size_t>(in.width) * static_cast<std::size_t>(in.height), 0.0f);
-        const std::array<int64_t, 4> shape{1, 1, in.height, in.width};
-        d.input_values[slot].push_back(Ort::Value::CreateTensor<float>(d.memory, buffer.data(), buffer.size(), shape.data(), shape.size()));
-      }
-      for (std::vector<float>& buffer : d.outputs[slot]) {
-        buffer.assign(static_cast<std::size_t>(m.y_dim), 0.0f);
-        d.output_values[slot].push_back(Ort::Value::CreateTensor<float>(d.memory, buffer.data(), buffer.size(), out_shape.data(), out_shape.size()));
+        const auto r = static_cast<std::size_t>(in.role);
+        d.mean[r].assign(static_cast<std::size_t>(in.width) * static_cast<std::size_t>(in.height), 0.0);
+        d.square[r] = d.mean[r];
       }
     }
     for (const std::string& n : d.input_names) d.input_name_ptrs.push_back(n.c_str());
-    d.output_name_ptrs = {d.output_names[0].c_str(), d.output_names[1].c_str()};
+    for (const std::string& n : d.output_names) d.output_name_ptrs.push_back(n.c_str());
   } catch (const Ort::Exception& e) {
     d.fail(std::string("ONNX Runtime: ") + e.what());
   }
@@ -193,20 +273,34 @@ int Encoder::slots() const { return static_cast<int>(impl_->inputs.size()); }
 
 void Encoder::run(int slot) {
   Impl& d = *impl_;
-  const std::vector<Ort::Value>& inputs = d.input_values.at(static_cast<std::size_t>(slot));
-  std::vector<Ort::Value>& outputs = d.output_values[static_cast<std::size_t>(slot)];
+  const auto s = static_cast<std::size_t>(slot);
+  const std::vector<Ort::Value>& inputs = d.input_values.at(s);
+  std::vector<Ort::Value>& outputs = d.output_values[s];
+  if (d.session_normalized) d.feed_session(s);
   try {
-    // Outputs are bound to the slot's buffers; ONNX Runtime writes mu_y and log sigma_y in place.
+    // Outputs are bound to the slot's buffers; ONNX Runtime writes them in place.
     d.session.Run(Ort::RunOptions{nullptr}, d.input_name_ptrs.data(), inputs.data(), inputs.size(),
                   d.output_name_ptrs.data(), outputs.data(), outputs.size());
   } catch (const Ort::Exception& e) {
     d.fail(std::string("ONNX Runtime run failed: ") + e.what());
   }
+  if (d.session_normalized) d.add_to_session(s);
 }
 
 const float* Encoder::mu(int slot) const { return impl_->outputs.at(static_cast<std::size_t>(slot))[0].data(); }
 const float* Encoder::log_sigma(int slot) const { return impl_->outputs.at(static_cast<std::size_t>(slot))[1].data(); }
 int Encoder::y_dim() const { return impl_->y_dim; }
+bool Encoder::session_normalized() const { return impl_->session_normalized; }
+std::int64_t Encoder::session_frames() const { return impl_->frames; }
+
+void Encoder::reset_session() {
+  Impl& d = *impl_;
+  d.frames = 0;
+  for (std::size_t r = 0; r < kHeadsetRoles.size(); ++r) {
+    std::fill(d.mean[r].begin(), d.mean[r].end(), 0.0);
+    std::fill(d.square[r].begin(), d.square[r].end(), 0.0);
+  }
+}
 
 Regressor::Regressor(std::vector<float> A, std::vector<float> b, int y_dim) : A_(std::move(A)), b_(std::move(b)), y_dim_(y_dim) {
   if (y_dim < 1 || A_.size() != b_.size() * static_cast<std::size_t>(y_dim)) {

@@ -40,6 +40,27 @@ void verify(const fs::path& root, const PackageFile& file, const std::string& ma
   }
 }
 
+SessionIO parse_session(const Fields& s, std::set<std::string> names) {
+  SessionIO io;
+  auto fresh = [&names](const Fields& where, const std::string& key) {
+    std::string name = where.string(key);
+    if (name.empty() || !names.insert(name).second) {
+      where.fail(key, "'" + name + "': graph names must be non-empty and distinct from each other and the inputs'");
+    }
+    return name;
+  };
+  io.frames = fresh(s, "frames");
+  Fields per_role = s.map("inputs");
+  for (CameraRole role : kHeadsetRoles) {
+    Fields r = per_role.map(std::string(to_string(role)));
+    const auto i = static_cast<std::size_t>(role);
+    io.mean[i] = fresh(r, "mean");
+    io.square[i] = fresh(r, "square");
+    io.transformed[i] = fresh(r, "transformed");
+  }
+  return io;
+}
+
 }  // namespace
 
 ModelManifest parse_manifest(const std::string& text, const std::string& source) {
@@ -97,6 +118,12 @@ ModelManifest parse_manifest(const std::string& text, const std::string& source)
   Fields reg = f.map("regressor");
   m.regressor_A = parse_file(reg, "A");
   m.regressor_b = parse_file(reg, "b");
+  if (f.has("session")) {
+    std::set<std::string> taken = names;  // the session's names may not be the images' or the outputs'
+    taken.insert(m.mu_output);
+    taken.insert(m.log_sigma_output);
+    m.session = parse_session(f.map("session"), std::move(taken));
+  }
   return m;
 }
 

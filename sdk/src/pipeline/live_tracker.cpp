@@ -180,6 +180,7 @@ struct LiveTracker::Impl {
   std::thread pipeline;
   std::thread inference;
   std::atomic<bool> finished{false};
+  std::atomic<bool> new_session{false};  // reset_session(): the inference thread resets before its next run
   Placement placement;
   std::atomic<std::uint64_t> frames_in{0};
   mutable std::mutex failure_mutex;
@@ -301,6 +302,7 @@ struct LiveTracker::Impl {
           if (ready_slots.closed()) break;
           continue;
         }
+        if (new_session.exchange(false)) encoder.reset_session();
         const Timestamp t0 = monotonic_now();
         encoder.run(*slot);
         encoded.push({*slot, monotonic_now() - t0});
@@ -446,6 +448,7 @@ void LiveTracker::start() {
     try {
       if (d.placement.inference != kAnyCpu) detail::run_this_thread_on({d.placement.inference});
       for (int i = 0; i < 3 * Impl::kSlots; ++i) d.encoder.run(i % Impl::kSlots);
+      d.encoder.reset_session();  // the warm-up's blank frames are no one's session
       warm.set_value();
     } catch (...) {
       warm.set_exception(std::current_exception());
@@ -534,5 +537,7 @@ int LiveTracker::inference_cpu() const { return impl_->placement.inference; }
 
 const ModelManifest& LiveTracker::manifest() const { return impl_->package.manifest(); }
 FrameSource& LiveTracker::source() { return *impl_->source; }
+
+void LiveTracker::reset_session() { impl_->new_session = true; }
 
 }  // namespace hmdtrack
