@@ -83,7 +83,7 @@ class TrainConfig:
     augment_scale: float = AUGMENT_SCALE  # augmentation: scale in 1 ± this
     augment_rotation: float = AUGMENT_ROTATION_DEG  # augmentation: rotation in ± this many degrees
     session_normalization: bool = False  # HeadsetEncoder's: each recording standardized with its own statistics
-    augment_input_noise: float = 0.0  # augmentation: white noise of std ~ U(0, this) on each standardized input
+    augment_input_noise: float = 0.0  # augmentation: white noise, std ~ U(0, this), on each session-standardized input
 
     def inputs(self) -> list[dict]:
         return [{"role": r, "name": r, "width": self.input_size, "height": self.input_size, **NORMALIZATION}
@@ -150,6 +150,9 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     if config.decoder_target == "clean" and not photometric:
         raise ValueError("train: --decoder-target clean needs --augment-light or --augment-noise (without them the "
                          "input is the clean image)")
+    if config.augment_input_noise > 0 and not config.session_normalization:
+        raise ValueError("train: --augment-input-noise needs --session-normalization (the noise is in the units of "
+                         "the session-standardized input)")
     if config.lr_schedule not in LR_SCHEDULES:
         raise ValueError(f"train: --lr-schedule must be one of {', '.join(LR_SCHEDULES)}, got {config.lr_schedule!r}")
     rank, world = _distributed(config.device)
@@ -341,7 +344,8 @@ def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainCon
     intensity would not change. Returns (inputs, D's targets): with `decoder_target` "highpass" the
     targets are the log high-passed images before the local contrast normalization, moved with them
     (two channels of one augmentation); with "clean" the targets are the inputs as they would be without
-    the photometric augmentation (illumination, sensor noise), moved with them: the encoder sees the
+    the photometric augmentation (illumination, sensor noise; standardized with the session's statistics
+    where the inputs are), moved with them: the encoder sees the
     frame lit anew and D asks it for the face, not for the light; with "intensity" the targets are the
     frames' intensities as loaded (p / std: black outside the moved image, the gain an intensity gain),
     before the input transform and the photometric augmentation, moved with the inputs — the log
@@ -351,7 +355,9 @@ def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainCon
     the targets are blurred: the sensor's noise is white, and the blur takes most of it out of what D
     is asked to reconstruct (measured in models/README.md, session 7: r2 did not change). With
     `augment_input_noise` white noise is added to the inputs last (`input_noise`), and D's targets are
-    the inputs before it."""
+    the inputs before it. A session's statistics come from its frames as recorded: the photometric
+    augmentation lights each frame anew after them, where at run time a session's own light is in its
+    statistics and taken out (what is left of it is what the augmentation is for)."""
     two = config.decoder_target != "input"
     X = {}
     for r, x in H.items():
@@ -367,15 +373,20 @@ def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainCon
         if config.decoder_target == "highpass":
             seen = torch.cat([seen, hp], dim=1)
         elif config.decoder_target == "clean":
-            seen = torch.cat([seen, encoder.input_transform(clean, r)], dim=1)
+            target = encoder.input_transform(clean, r)
+            if session is not None:  # the input's own standardization, without the photometric augmentation
+                target = (target - session[r][0]) / session[r][1]
+            seen = torch.cat([seen, target], dim=1)
         elif config.decoder_target == "intensity":
             intensity = (clean * NORMALIZATION["std"] + NORMALIZATION["mean"]) / NORMALIZATION["std"]
             seen = torch.cat([seen, intensity], dim=1)
         X[r] = seen
     if config.augment:
-        X = {r: augment(x, g, highpassed=encoder.highpass_sigma > 0, max_gain=config.augment_gain,
-                        max_blur=config.augment_blur, max_shift=config.augment_shift,
-                        max_scale=config.augment_scale, max_rotation_deg=config.augment_rotation)
+        # A high-passed or session-standardized image is 0 where nothing is, and its gain is on itself.
+        zero_mean = encoder.highpass_sigma > 0 or session is not None
+        X = {r: augment(x, g, highpassed=zero_mean, max_gain=config.augment_gain, max_blur=config.augment_blur,
+                        max_shift=config.augment_shift, max_scale=config.augment_scale,
+                        max_rotation_deg=config.augment_rotation)
              for r, x in X.items()}
     inputs, targets = ({r: x[:, :1] for r, x in X.items()}, {r: x[:, 1:] for r, x in X.items()}) if two else (X, None)
     if config.decoder_blur > 0:

@@ -40,9 +40,12 @@ def translate(checkpoint: str | Path, recording: str | Path, out: str | Path, fr
     H = {r: torch.from_numpy(data.inputs[r][pick]) for r in ROLES}
     R_own = torch.full((len(pick),), float(real))
     enc = model.encoder
-    with torch.no_grad():  # the recording is one session: every frame is encoded, as the runtime would
-        everything = {r: torch.from_numpy(data.inputs[r]) for r in ROLES}
-        mu = enc.encode_session(everything, R=torch.full((len(data),), float(real)))[0][torch.from_numpy(pick)]
+    with torch.no_grad():
+        if enc.session_normalization:  # the recording is one session: every frame is encoded, as at run time
+            everything = {r: torch.from_numpy(data.inputs[r]) for r in ROLES}
+            mu = enc.encode_session(everything, R=torch.full((len(data),), float(real)))[0][torch.from_numpy(pick)]
+        else:
+            mu, _ = enc(*(H[r] for r in ROLES), R=R_own)
         # D decodes standardized images (HeadsetEncoder.standardize): undone with the statistics of
         # the modality decoded to, so the other modality's row shows its own light.
         k_own, k_other = int(real), 1 - int(real)

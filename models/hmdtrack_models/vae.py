@@ -285,8 +285,8 @@ def input_noise(x: torch.Tensor, max_std: float, generator: torch.Generator) -> 
     U(0, max_std) per image. The headset camera's noise is white and new in every frame, and the log
     high-pass raises it wherever a real frame is dark: standardized, a real image carries it everywhere,
     a render none. Trained so, the encoder reads the face through it (models/README.md, session 11)."""
-    k = max_std * torch.rand(x.shape[0], 1, 1, 1, generator=generator).to(x.dtype)
-    return x + k * torch.randn(x.shape, generator=generator).to(x.dtype)
+    k = max_std * torch.rand(x.shape[0], 1, 1, 1, generator=generator).to(x)
+    return x + k * torch.randn(x.shape, generator=generator).to(x)
 
 
 # The headset sensor's noise in intensity units (p in [0, 1] of 255 DN): shot noise of variance

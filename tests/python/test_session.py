@@ -121,12 +121,35 @@ def test_noise_augmentation_leaves_the_decoder_the_clean_input(tmp_path, real_re
         assert torch.all(getattr(model, f"target_spread_{r}") == 1)
     data = load_recordings([str(real_recording)], cfg.inputs())
     H = {r: torch.from_numpy(data.inputs[r]) for r in hmdtrack.ROLES}
-    seen_noisy, targets = _seen(model.encoder, H, torch.Generator().manual_seed(3), cfg)
-    seen_clean, none = _seen(model.encoder, H, torch.Generator().manual_seed(3), replace(cfg, augment_input_noise=0.0))
+    session = _of_frames(_session_statistics(model.encoder, data), data.recording)
+    seen_noisy, targets = _seen(model.encoder, H, torch.Generator().manual_seed(3), cfg, session)
+    seen_clean, none = _seen(model.encoder, H, torch.Generator().manual_seed(3), replace(cfg, augment_input_noise=0.0),
+                             session)
     assert none is None
     for r in hmdtrack.ROLES:  # the same augmentation draws; D's target is the input before the noise
         torch.testing.assert_close(targets[r], seen_clean[r])
         assert float((seen_noisy[r] - seen_clean[r]).std()) > 0.1
+    # The noise is in the session-standardized input's units: refused without them.
+    with pytest.raises(ValueError, match="needs --session-normalization"):
+        train(replace(cfg, session_normalization=False, out=str(tmp_path / "plain")), progress=False)
+
+
+def test_augmentation_of_a_session_standardized_image_without_high_pass(tmp_path, real_recording,
+                                                                          synthetic_recording):
+    # The gain scales the standardized image itself, and outside the moved image is its mean, 0 — as for a
+    # high-passed one — not an intensity of 0 (which would add an offset the runtime never gives).
+    cfg = session_config(tmp_path, real_recording, synthetic_recording, highpass_sigma=0.0, steps=1,
+                         augment_shift=0.0, augment_scale=0.0, augment_rotation=0.0, augment_gain=0.5)
+    model, cfg, _ = load_checkpoint(train(cfg, progress=False))
+    data = load_recordings([str(real_recording)], cfg.inputs())
+    H = {r: torch.from_numpy(data.inputs[r]) for r in hmdtrack.ROLES}
+    session = _of_frames(_session_statistics(model.encoder, data), data.recording)
+    plain, _ = _seen(model.encoder, H, torch.Generator().manual_seed(0), replace(cfg, augment=False), session)
+    gained, _ = _seen(model.encoder, H, torch.Generator().manual_seed(0), cfg, session)
+    for r in hmdtrack.ROLES:
+        gain = (gained[r] * plain[r]).sum(dim=(1, 2, 3)) / (plain[r] ** 2).sum(dim=(1, 2, 3))
+        assert float(gain.min()) >= 0.5 - 1e-4 and float(gain.max()) <= 1.5 + 1e-4 and float(gain.std()) > 0.1
+        torch.testing.assert_close(gained[r], gain.view(-1, 1, 1, 1) * plain[r], atol=1e-5, rtol=1e-4)
 
 
 def test_session_package_matches_pytorch_through_the_runtime(tmp_path, real_recording, synthetic_recording):
@@ -145,7 +168,9 @@ def test_session_package_matches_pytorch_through_the_runtime(tmp_path, real_reco
     got = run_all(encoder, frames)
     assert encoder.session_frames == len(frames)
     assert np.abs(got - want).max() <= 1e-4  # ONNX Runtime through the C++ core, frame after frame, vs PyTorch
-    assert np.abs(got[-1] - got[0]).max() > 1e-3  # the statistics move the code: they are used
+    # The same frame in a session of its own gives another code: the statistics are used.
+    alone = hmdtrack.Encoder(p, intra_op_threads=1).run(*(frames[-1]["inputs"][r] for r in hmdtrack.ROLES))[0]
+    assert np.abs(alone - got[-1]).max() > 1e-3
     # A new session starts from nothing again.
     encoder.reset_session()
     assert encoder.session_frames == 0
@@ -193,9 +218,23 @@ def test_int8_session_package_stays_close_to_float(tmp_path, real_recording, syn
         encoder = hmdtrack.Encoder(p, intra_op_threads=1, int8=int8)
         runs[int8] = run_all(encoder, frames)
     err = runs[True] - runs[False]
-    # The bound of the session-less int8 test (test_train.py): the session statistics stay float.
+    # The bound of the session-less int8 test (test_train.py).
     assert np.sqrt(np.mean(err ** 2)) < 0.06 * np.sqrt(np.mean(runs[False] ** 2))
     assert np.corrcoef(runs[True].ravel(), runs[False].ravel())[0, 1] > 0.998
+    # The session statistics and the transformed images stay float: the two graphs give the same ones.
+    import onnxruntime as ort
+    from hmdtrack_models.export import with_session_statistics
+
+    manifest = json.loads((package / "manifest.json").read_text())
+    names = {r: r for r in hmdtrack.ROLES}
+    feeds = with_session_statistics(package / "encoder.onnx", [{r: f["inputs"][r][None, None] for r in hmdtrack.ROLES}
+                                                              for f in frames[:5]], manifest["session"], names)
+    wanted = [manifest["session"]["inputs"][r]["transformed"] for r in hmdtrack.ROLES]
+    graphs = [ort.InferenceSession(str(package / name), providers=["CPUExecutionProvider"])
+              for name in ("encoder.onnx", "encoder_int8.onnx")]
+    for feed in feeds:
+        for a, b in zip(*(g.run(wanted, feed) for g in graphs)):
+            np.testing.assert_allclose(a, b, atol=1e-6)
 
 
 def test_session_encoder_refuses_frames_without_their_session(tmp_path, real_recording, synthetic_recording):
@@ -233,6 +272,22 @@ def test_manifest_session_block_is_checked(tmp_path, real_recording, synthetic_r
     renamed = broken("renamed", lambda m: m["session"]["inputs"]["eye_left"].update(transformed="eye_left_h"))
     with pytest.raises(hmdtrack.Error, match=r"no output 'eye_left_h'"):
         hmdtrack.Encoder(hmdtrack.ModelPackage.load(str(renamed)))
+    # A graph whose running mean has another shape than its image (one that broadcasts, so that ONNX Runtime
+    # itself loads the graph): refused when opened.
+    import onnx
+    from hmdtrack_models.package import file_entry
+
+    model = onnx.load(str(good / "encoder.onnx"))
+    mean = next(i for i in model.graph.input if i.name == "mouth_session_mean")
+    mean.type.tensor_type.shape.dim[3].dim_value = 1
+    wrong = copy_tree(good, tmp_path / "wrong")
+    onnx.save(model, str(wrong / "encoder.onnx"))
+    manifest = json.loads((wrong / "manifest.json").read_text())
+    manifest["encoder"].update(file_entry(wrong, "encoder.onnx"))
+    (wrong / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(hmdtrack.Error, match=r"graph input 'mouth_session_mean' has shape \[1, 1, 32, 1\], "
+                                             r"manifest.json says \[1, 1, 32, 32\]"):
+        hmdtrack.Encoder(hmdtrack.ModelPackage.load(str(wrong)))
 
 
 def test_live_replay_of_a_session_package_equals_the_replay_tracker(tmp_path, real_recording, synthetic_recording):
@@ -253,6 +308,31 @@ def test_live_replay_of_a_session_package_equals_the_replay_tracker(tmp_path, re
         live.stop()
         assert [r.timestamp for r in got] == [r.timestamp for r in expected]
         np.testing.assert_allclose(np.stack([r.z for r in got]), np.stack([r.z for r in expected]), atol=1e-6)
+
+
+def test_live_reset_session_starts_a_new_session_mid_stream(tmp_path, real_recording, synthetic_recording):
+    ckpt = train(session_config(tmp_path, real_recording, synthetic_recording), progress=False)
+    package = str(export_checkpoint(ckpt, tmp_path / "pkg", "session"))
+    p = hmdtrack.ModelPackage.load(package)
+    frames, _ = frames_of(real_recording, p)
+    A, b = (np.load(f"{package}/regressor_{x}.npy").astype(np.float64) for x in ("A", "b"))
+    live = hmdtrack.LiveTracker.replay(str(real_recording), package)
+    live.start()
+    got = [live.next(2.0) for _ in range(20)]
+    live.reset_session()  # the set the encoder runs next starts a new session: one of the next few
+    while (r := live.next(2.0)) is not None:
+        got.append(r)
+    live.stop()
+    z = np.stack([r.z for r in got]).astype(np.float64)
+    # A new session from frame k on gives the later frames' z; only for one k near the reset is it what the
+    # live tracker gave (sets 20-22: at most two were already preprocessed when it was called).
+    starts = []
+    for k in range(18, 25):
+        encoder = hmdtrack.Encoder(p, intra_op_threads=1)
+        fresh = np.stack([A @ encoder.run(*(f["inputs"][r] for r in hmdtrack.ROLES))[0] + b for f in frames[k:]])
+        if np.abs(fresh - z[k:]).max() < 1e-4:
+            starts.append(k)
+    assert len(starts) == 1 and 20 <= starts[0] <= 22, starts
 
 
 def test_tracker_of_a_session_package_matches_an_independent_python_pipeline(tmp_path, real_recording,

@@ -377,8 +377,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="standardize each image with its session's statistics (a recording's in training, the "
                          "frames so far at run time) instead of its modality's (models/README.md)")
     tr.add_argument("--augment-input-noise", type=float, metavar="K",
-                    help="augmentation: add white noise of standard deviation drawn from [0, K] to each standardized "
-                         "input; the decoder reconstructs the input without it (0: off; models/README.md)")
+                    help="augmentation: add white noise of standard deviation drawn from [0, K] to each "
+                         "session-standardized input (needs --session-normalization); the decoder reconstructs the "
+                         "input without it (0: off; models/README.md)")
     tr.add_argument("--baseline", action="store_true", help="synthetic frames only, no decoder: z from A mu_y")
     tr.add_argument("--resume", action="store_true", default=False, help="continue from --out/checkpoint.pt")
     tr.add_argument("--threads", type=int, help="torch threads (0: the CPUs, shared among ranks)")

@@ -310,7 +310,8 @@ NB_MODULE(_core, m) {
       .def_prop_ro("session_normalized", &Encoder::session_normalized,
                    "whether run() standardizes each frame with the statistics of the session's frames so far")
       .def_prop_ro("session_frames", &Encoder::session_frames, "frames in the session's statistics")
-      .def("reset_session", &Encoder::reset_session, "Forget the session's statistics: the next run() starts a new one.")
+      .def("reset_session", &Encoder::reset_session,
+           "Forget the session's statistics: the next run() starts a new one. Not while another thread is in run().")
       .def_prop_ro("provider", &Encoder::provider, "the execution provider in use (cpu after a fallback)")
       .def_prop_ro("fallback_reason", &Encoder::fallback_reason, "why the requested provider is not in use")
       .def("run", [](Encoder& e, Tensor mouth, Tensor eye_left, Tensor eye_right) {

@@ -61,7 +61,8 @@ class Encoder {
   /// Forgets the session's statistics: the next run starts a new session (a new wearer, the headset put
   /// on again). Not during a run.
   void reset_session();
-  /// Frames in the session's statistics (0 for an encoder without session normalization).
+  /// Frames run since the session began (0 for an encoder without session normalization); with a
+  /// session horizon the statistics weigh at most that many of them.
   std::int64_t session_frames() const;
   /// The execution provider the session runs on (cpu after a fallback).
   const std::string& provider() const;

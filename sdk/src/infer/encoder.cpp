@@ -265,10 +265,19 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
 
 Encoder::~Encoder() = default;
 
-float* Encoder::input(CameraRole role, int slot) {
-  return impl_->inputs.at(static_cast<std::size_t>(slot))[static_cast<std::size_t>(role)].data();
+namespace {
+
+/// The index of a headset role's image among the encoder's inputs (the rig camera is none of them).
+std::size_t image_index(CameraRole role) {
+  const auto i = static_cast<std::size_t>(role);
+  if (i >= kHeadsetRoles.size()) throw Error("Encoder: the encoder takes no '" + std::string(to_string(role)) + "' image");
+  return i;
 }
-std::size_t Encoder::input_size(CameraRole role) const { return impl_->inputs[0][static_cast<std::size_t>(role)].size(); }
+
+}  // namespace
+
+float* Encoder::input(CameraRole role, int slot) { return impl_->inputs.at(static_cast<std::size_t>(slot))[image_index(role)].data(); }
+std::size_t Encoder::input_size(CameraRole role) const { return impl_->inputs[0][image_index(role)].size(); }
 int Encoder::slots() const { return static_cast<int>(impl_->inputs.size()); }
 
 void Encoder::run(int slot) {
