@@ -40,17 +40,19 @@ REAL=$(for k in $(seq 10 49); do printf '%s ' "$OUT/data/real$k"; done)
 # Both standardize each image with its session's statistics and train through white noise on the
 # standardized inputs (models/README.md, session 11).
 SESSION="--session-normalization --augment-input-noise 1 --lr-schedule cosine"
-# The two side by side, one torch thread each: this network's small convolutions run no faster on two
-# threads than on one (0.38 s a step for the VAE on two, 0.13-0.2 on one; models/README.md, session 11).
+# The two side by side, one torch thread each: this network's small convolutions run slower on two
+# threads than on one (the VAE's step: 0.38 s on two, 0.14 on one; docs/performance.md, session 11).
 # shellcheck disable=SC2086
 $HM train --real $REAL --synthetic $SYN --out "$OUT/vae" --steps "$STEPS" --batch 32 --lr 3e-4 --seed 0 \
   --base-width "$WIDTH" --decoder-width 64 --lambda-a 5 --highpass-sigma 4 $SESSION --checkpoint-every 500 --resume \
   --threads 1 --quiet &
 vae=$!
+trap 'kill "$vae" 2>/dev/null' EXIT  # the VAE's training does not outlive a failed baseline
 # shellcheck disable=SC2086
 $HM train --baseline --synthetic $SYN --out "$OUT/baseline" --steps "$BASELINE_STEPS" --batch 32 --lr 1e-3 \
   --seed 0 --base-width "$WIDTH" --highpass-sigma 4 $SESSION --checkpoint-every 500 --resume --threads 1 --quiet
 wait "$vae"
+trap - EXIT
 echo "training: $(( $(date +%s) - start )) s" >&2
 rm -rf "$OUT/default" "$OUT/baseline-synthetic-only"
 $HM export "$OUT/vae/checkpoint.pt" --out "$OUT/default" --name default --int8 \

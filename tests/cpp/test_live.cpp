@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cmath>
 #include <cstdlib>
@@ -335,21 +336,29 @@ TEST(Encoder, EachSlotKeepsItsOwnInputsAndOutputs) {
   Encoder three(package, three_slots);
   ASSERT_EQ(three.slots(), 3);
   const int ny = three.y_dim();
-  std::vector<std::vector<float>> expected;
-  for (int slot = 0; slot < 3; ++slot) {  // three different headset frames: constant images 0.1, 0.4, 0.7
+  // Three different headset frames (a pattern per slot). A session-normalized encoder's statistics
+  // follow the order of the runs, whatever the slots: the one-slot encoder runs the frames in the
+  // order the three-slot one will.
+  auto fill = [](float* x, std::size_t n, int slot) {
+    for (std::size_t k = 0; k < n; ++k) x[k] = 0.5f + 0.3f * std::sin(0.37f * static_cast<float>(k) * static_cast<float>(slot + 1));
+  };
+  const std::array<int, 3> order{2, 0, 1};
+  std::vector<std::vector<float>> expected(3);
+  for (int slot : order) {
     for (CameraRole role : kHeadsetRoles) {
-      std::fill_n(one.input(role), one.input_size(role), 0.1f + 0.3f * static_cast<float>(slot));
-      std::fill_n(three.input(role, slot), three.input_size(role), 0.1f + 0.3f * static_cast<float>(slot));
+      fill(one.input(role), one.input_size(role), slot);
+      fill(three.input(role, slot), three.input_size(role), slot);
     }
     one.run();
-    expected.emplace_back(one.mu(), one.mu() + ny);
+    expected[static_cast<std::size_t>(slot)].assign(one.mu(), one.mu() + ny);
   }
-  for (int slot : {2, 0, 1}) three.run(slot);
+  for (int slot : order) three.run(slot);
   for (int slot = 0; slot < 3; ++slot) {
     for (int i = 0; i < ny; ++i) ASSERT_EQ(three.mu(slot)[i], expected[static_cast<std::size_t>(slot)][static_cast<std::size_t>(i)]) << slot << " " << i;
   }
   EXPECT_NE(expected[0][0], expected[1][0]);
   EXPECT_THROW(three.input(CameraRole::mouth, 3), std::out_of_range);
+  EXPECT_THROW(three.input(CameraRole::rig, 0), Error);
 }
 
 TEST(LiveTracker, ACallbacksErrorEndsTheRunAndReachesTheCaller) {

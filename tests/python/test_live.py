@@ -133,7 +133,9 @@ def test_the_sdk_reads_the_calibration_tools_file_and_crops_with_it(tmp_path, re
     np.testing.assert_allclose(cal.T_head_cam["mouth"], reader.cameras[0].T_BS)
     with_file = list(hmdtrack.Tracker(str(real_recording), str(default_model), calibration=str(path)))
     plain = list(hmdtrack.Tracker(str(real_recording), str(default_model)))
-    assert not np.allclose(with_file[0].z, plain[0].z)  # the crops change what the encoder sees
+    # The crops change what the encoder sees (over the recording: a session-normalized model's first frame is
+    # its session's mean, whatever it shows).
+    assert not np.allclose(np.stack([r.z for r in with_file]), np.stack([r.z for r in plain]))
     live = hmdtrack.LiveTracker.replay(str(real_recording), str(default_model), calibration=str(path))
     live.start()
     got = _drain(live)

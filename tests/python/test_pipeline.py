@@ -62,10 +62,11 @@ def test_preprocessor_matches_reference(real_recording, default_model):
 
 
 def test_crop_changes_what_the_encoder_sees(real_recording, default_model):
-    full = next(iter(hmdtrack.Tracker(str(real_recording), str(default_model))))
+    # Over the recording: a session-normalized model's first frame is its session's mean, whatever it shows.
+    full = np.stack([r.z for r in hmdtrack.Tracker(str(real_recording), str(default_model))])
     crops = {"mouth": (10, 20, 70, 60)}
-    cropped = next(iter(hmdtrack.Tracker(str(real_recording), str(default_model), crops=crops)))
-    assert not np.allclose(full.z, cropped.z)
+    cropped = np.stack([r.z for r in hmdtrack.Tracker(str(real_recording), str(default_model), crops=crops)])
+    assert not np.allclose(full, cropped)
     with pytest.raises(hmdtrack.Error, match="not inside the 96x96 image"):
         hmdtrack.Tracker(str(real_recording), str(default_model), crops={"mouth": (100, 100, 64, 64)})
 
