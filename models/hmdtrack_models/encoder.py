@@ -126,10 +126,11 @@ def session_standardize(h: torch.Tensor, mean: torch.Tensor, square: torch.Tenso
                         floor: float = SESSION_FLOOR) -> torch.Tensor:
     """(h − m) / s with the statistics of the session's earlier frames and h itself: m and q the running
     means of h and h² over the n earlier frames and this one, m = (n·mean + h) / (n + 1), q likewise from
-    `square`, s = sqrt(mean over pixels of max(q − m², 0) + floor²). h [N, 1, H, W] (each of the N frames
-    with the same earlier statistics), mean and square [1, 1, H, W], frames: n, a tensor of one element.
-    What the deployed encoder computes (the runtime keeps mean, square and n; docs/model-package.md)."""
-    n = frames.reshape(1, 1, 1, 1)
+    `square`, s = sqrt(mean over pixels of max(q − m², 0) + floor²). h [N, 1, H, W]; mean and square
+    [1, 1, H, W] and frames (n) one element, every frame with the same earlier statistics — what the
+    deployed encoder computes (the runtime keeps mean, square and n; docs/model-package.md) — or each
+    frame with its own: [N, 1, H, W] and N elements."""
+    n = frames.reshape(-1, 1, 1, 1)
     m = (n * mean + h) / (n + 1)
     q = (n * square + h * h) / (n + 1)
     # relu(v), not clamp(v, min=0): the same, and its ONNX export carries its shape.
@@ -139,12 +140,16 @@ def session_standardize(h: torch.Tensor, mean: torch.Tensor, square: torch.Tenso
 
 def causal_session_standardize(h: torch.Tensor, floor: float = SESSION_FLOOR) -> torch.Tensor:
     """`session_standardize` of every frame of one session h [N, 1, H, W] in time order, each with the
-    statistics of the frames up to it: what the runtime feeds the encoder frame after frame."""
-    count = torch.arange(1, len(h) + 1, dtype=h.dtype).view(-1, 1, 1, 1)
-    m = torch.cumsum(h.double(), dim=0) / count
-    q = torch.cumsum(h.double() * h.double(), dim=0) / count
-    variance = torch.clamp(q - m * m, min=0.0).mean(dim=(1, 2, 3), keepdim=True)
-    return ((h - m) / torch.sqrt(variance + floor * floor)).to(h.dtype)
+    statistics of the frames up to it: what the runtime feeds the encoder frame after frame (in double,
+    as the runtime keeps them)."""
+    x = h.double()
+    earlier = torch.arange(len(x), dtype=x.dtype)  # n of each frame
+
+    def before(v):  # the mean of v over each frame's earlier frames (0 for the first)
+        sums = torch.cat([torch.zeros_like(v[:1]), torch.cumsum(v, dim=0)[:-1]])
+        return sums / earlier.clamp(min=1).view(-1, 1, 1, 1)
+
+    return session_standardize(x, before(x), before(x * x), earlier, floor).to(h.dtype)
 
 
 class HeadsetEncoder(nn.Module):

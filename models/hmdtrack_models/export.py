@@ -69,24 +69,16 @@ def with_session_statistics(model: Path, feeds: list[dict], session: dict,
     its square over the earlier frames, and their number — from the float graph's own transformed
     outputs, frame after frame."""
     import onnxruntime
+    from hmdtrack.session import SessionStatistics
 
+    if not feeds:
+        return []
     graph = onnxruntime.InferenceSession(str(model), providers=["CPUExecutionProvider"])
-    names = session["inputs"]
-    transformed = [names[r]["transformed"] for r in names]
-    mean = square = None
+    stats = SessionStatistics(session, {r: feeds[0][name].shape for r, name in image_names.items()})
     out = []
-    for n, feed in enumerate(feeds):
-        if mean is None:
-            mean = {r: np.zeros_like(feed[image_names[r]], dtype=np.float64) for r in names}
-            square = {r: np.zeros_like(feed[image_names[r]], dtype=np.float64) for r in names}
-        full = dict(feed)
-        for r in names:
-            full[names[r]["mean"]] = mean[r].astype(np.float32)
-            full[names[r]["square"]] = square[r].astype(np.float32)
-        full[session["frames"]] = np.array([n], np.float32)
-        for r, h in zip(names, graph.run(transformed, full)):
-            mean[r] = (n * mean[r] + h) / (n + 1)
-            square[r] = (n * square[r] + h.astype(np.float64) ** 2) / (n + 1)
+    for feed in feeds:
+        full = {**feed, **stats.feed()}
+        stats.add(graph.run(stats.outputs, full))
         out.append(full)
     return out
 

@@ -274,7 +274,13 @@ def _measure_statistics(model: TrackingVAE, data: FrameSet, syn_idx, real_idx, c
     # slip moves them at run time: a pixel that is background in every frame as recorded is not in
     # every frame as seen). The baseline never sees a real frame: it standardizes real ones as synthetic.
     # With session normalization the encoder's inputs are standardized already (each recording with its
-    # own statistics): its per-modality statistics stay the identity, D's targets' are measured.
+    # own statistics): its per-modality statistics stay the identity. So do D's targets' where they are
+    # the input before `augment_input_noise` (which needs session normalization): the encoder's units.
+    # Other targets are measured.
+    separate = hasattr(model, f"target_mean_{ROLES[0]}")
+    measure_targets = separate and not (config.decoder_target == "input" and config.decoder_blur == 0)
+    if session is not None and not measure_targets:
+        return
     g_stats = torch.Generator().manual_seed(config.seed)
 
     def statistics(role, idx):
@@ -297,10 +303,7 @@ def _measure_statistics(model: TrackingVAE, data: FrameSet, syn_idx, real_idx, c
         for modality, (inputs, targets) in (("synthetic", synthetic), ("real", real)):
             if session is None:
                 model.encoder.set_pixel_statistics(role, modality, *inputs)
-            if targets is not None:
-                if config.decoder_target == "input" and config.decoder_blur == 0:
-                    # D's target is the input before `augment_input_noise`: in the encoder's own units.
-                    targets = inputs if session is None else (np.zeros_like(inputs[0]), np.ones_like(inputs[1]))
+            if measure_targets:
                 model.set_target_statistics(role, modality, *targets)
 
 

@@ -145,12 +145,11 @@ def _python_peer(recording: str, model: str, threads: int) -> Callable[[float], 
     # them (docs/model-package.md): numpy keeps them, as a Python integration would.
     import json
 
-    names = json.loads((Path(model) / "manifest.json").read_text()).get("session")
-    stats = {"n": 0}
-    if names:
-        stats.update({r: [np.zeros((1, 1, inputs[r]["height"], inputs[r]["width"]), np.float32) for _ in range(2)]
-                      for r in ROLES})
-    outputs = ["mu_y"] + ([names["inputs"][r]["transformed"] for r in ROLES] if names else [])
+    from .session import SessionStatistics
+
+    block = json.loads((Path(model) / "manifest.json").read_text()).get("session")
+    stats = block and SessionStatistics(block, {r: (1, 1, inputs[r]["height"], inputs[r]["width"]) for r in ROLES})
+    outputs = ["mu_y"] + (stats.outputs if stats else [])
 
     def step(frames):
         feed = {}
@@ -162,16 +161,9 @@ def _python_peer(recording: str, model: str, threads: int) -> Callable[[float], 
             x = cv2.resize(x, (spec["width"], spec["height"]),
                            interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
             feed[spec["name"]] = x[None, None]
-            if names:
-                feed[names["inputs"][role]["mean"]], feed[names["inputs"][role]["square"]] = stats[role]
-        if names:
-            feed[names["frames"]] = np.array([stats["n"]], np.float32)
-        mu, *transformed = session.run(outputs, feed)
-        n = stats["n"]
-        for role, h in zip(ROLES, transformed):
-            mean, square = stats[role]
-            stats[role] = [(n * mean + h) / (n + 1), (n * square + h * h) / (n + 1)]
-        stats["n"] = n + 1
+        mu, *transformed = session.run(outputs, {**feed, **stats.feed()} if stats else feed)
+        if stats:
+            stats.add(transformed)
         return A @ mu[0] + b
 
     for frames in images[:10]:
