@@ -6,8 +6,10 @@
 #
 # Training data (no evaluation may reuse these seeds or identities): identities 10-49, one synthetic
 # and one real recording each, 200 frames at 10 Hz (20 s of expressions; slip drawn from the seed):
-# synthetic seeds 1110-1149, real seeds 2110-2149. Many people for a short while each: with six people
-# the encoder learnt those six faces and missed a seventh (models/README.md). Evaluation: identity 9,
+# synthetic seeds 1110-1149, real seeds 2110-2149; and identities 50-169 the same way with 100 frames
+# at 5 Hz (20 s each): synthetic seeds 1150-1269, real seeds 2150-2269. Many people for a short while
+# each: with six people the encoder learnt those six faces and missed a seventh, and 160 sessions read
+# an unseen person's real frames better than 40 (models/README.md, session 12). Evaluation: identity 9,
 # seed 3000 (the issue's recording), and identities 5-8, seeds 3005-3008 — one person decides little
 # (models/README.md, session 6) — 600 real frames at 15 Hz each.
 set -eu
@@ -25,6 +27,10 @@ start=$(date +%s)
     echo "$OUT/data/syn$k --domain synthetic --seed $((1100 + k)) --identity $k --frames 200 --fps 10"
     echo "$OUT/data/real$k --domain real --seed $((2100 + k)) --identity $k --frames 200 --fps 10"
   done
+  for k in $(seq 50 169); do
+    echo "$OUT/data/syn$k --domain synthetic --seed $((1100 + k)) --identity $k --frames 100 --fps 5"
+    echo "$OUT/data/real$k --domain real --seed $((2100 + k)) --identity $k --frames 100 --fps 5"
+  done
   echo "$OUT/data/eval-real --domain real --seed 3000 --identity 9 --frames 600 --fps 15"
   for k in $MORE_EVAL; do
     echo "$OUT/data/eval-real$k --domain real --seed $((3000 + k)) --identity $k --frames 600 --fps 15"
@@ -35,8 +41,8 @@ start=$(date +%s)
 done | xargs -r -P "$JOBS" -L 1 sh -c 'rm -rf "$0.tmp" && '"$HM"' simulate --out "$0.tmp" "$@" --size 128x128 \
   --workers 1 --quiet >/dev/null && mv "$0.tmp" "$0"'
 echo "data: $(( $(date +%s) - start )) s" >&2
-SYN=$(for k in $(seq 10 49); do printf '%s ' "$OUT/data/syn$k"; done)
-REAL=$(for k in $(seq 10 49); do printf '%s ' "$OUT/data/real$k"; done)
+SYN=$(for k in $(seq 10 169); do printf '%s ' "$OUT/data/syn$k"; done)
+REAL=$(for k in $(seq 10 169); do printf '%s ' "$OUT/data/real$k"; done)
 # Both standardize each image with its session's statistics and train through white noise on the
 # standardized inputs (models/README.md, session 11).
 SESSION="--session-normalization --augment-input-noise 1 --lr-schedule cosine"
