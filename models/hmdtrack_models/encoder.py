@@ -114,12 +114,19 @@ def standardize_by_modality(x: torch.Tensor, mean: torch.Tensor, spread: torch.T
     return (x - mean[k]) / spread[k]
 
 
+def session_spread(mean: torch.Tensor, square: torch.Tensor, floor: float = SESSION_FLOOR) -> torch.Tensor:
+    """The spread s of a session from the per-pixel means of h and h² ([K, 1, H, W]): sqrt(mean over pixels
+    of max(square − mean², 0) + floor²), [K, 1, 1, 1]."""
+    # relu(v), not clamp(v, min=0): the same, and its ONNX export carries its shape.
+    variance = torch.relu(square - mean * mean).mean(dim=(1, 2, 3), keepdim=True)
+    return torch.sqrt(variance + floor * floor)
+
+
 def session_statistics(h: torch.Tensor, floor: float = SESSION_FLOOR) -> tuple[torch.Tensor, torch.Tensor]:
     """One session's statistics of its transformed images h [N, 1, H, W]: (the per-pixel mean [1, 1, H, W],
-    the spread: sqrt(mean over pixels of the per-pixel variance + floor²), [1, 1, 1, 1])."""
+    the spread `session_spread` [1, 1, 1, 1])."""
     mean = h.mean(dim=0, keepdim=True)
-    variance = (h * h).mean(dim=0, keepdim=True) - mean * mean
-    return mean, torch.sqrt(torch.clamp(variance, min=0.0).mean() + floor * floor).view(1, 1, 1, 1)
+    return mean, session_spread(mean, (h * h).mean(dim=0, keepdim=True), floor)
 
 
 def session_standardize(h: torch.Tensor, mean: torch.Tensor, square: torch.Tensor, frames: torch.Tensor,
@@ -133,9 +140,7 @@ def session_standardize(h: torch.Tensor, mean: torch.Tensor, square: torch.Tenso
     n = frames.reshape(-1, 1, 1, 1)
     m = (n * mean + h) / (n + 1)
     q = (n * square + h * h) / (n + 1)
-    # relu(v), not clamp(v, min=0): the same, and its ONNX export carries its shape.
-    variance = torch.relu(q - m * m).mean(dim=(1, 2, 3), keepdim=True)
-    return (h - m) / torch.sqrt(variance + floor * floor)
+    return (h - m) / session_spread(m, q, floor)
 
 
 def causal_session_standardize(h: torch.Tensor, floor: float = SESSION_FLOOR) -> torch.Tensor:
@@ -323,8 +328,12 @@ class HeadsetEncoder(nn.Module):
         the frames up to it (`causal_session_standardize`), otherwise by modality (R as in `forward`)."""
         if not self.session_normalization:
             return self(*(H[r] for r in ROLES), R=R)
-        return self.encode_standardized(
-            {r: causal_session_standardize(self.input_transform(H[r], r), self.session_floor) for r in ROLES})
+        return self.encode_standardized(self.session_inputs(H))
+
+    def session_inputs(self, H: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """One session's frames H (role -> [N, 1, H, W], in time order) as a session-normalized encoder's
+        branches take them: transformed, then each standardized with the statistics of the frames up to it."""
+        return {r: causal_session_standardize(self.input_transform(H[r], r), self.session_floor) for r in ROLES}
 
     def config(self) -> dict:
         return {"input_sizes": {r: list(s) for r, s in self.input_sizes.items()}, "base_width": self.base_width,

@@ -362,6 +362,10 @@ def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainCon
     augmentation lights each frame anew after them, where at run time a session's own light is in its
     statistics and taken out (what is left of it is what the augmentation is for)."""
     two = config.decoder_target != "input"
+
+    def standardized(r, h):  # with the session's statistics, where it has them
+        return h if session is None else (h - session[r][0]) / session[r][1]
+
     X = {}
     for r, x in H.items():
         clean = x
@@ -370,16 +374,12 @@ def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainCon
         if config.augment and config.augment_noise > 0:  # on the intensities, before the log
             x = sensor_noise(x, config.augment_noise, g, mean=NORMALIZATION["mean"], std=NORMALIZATION["std"])
         hp = encoder.log_highpass(x, r)
-        seen = encoder.local_contrast(hp, r)
-        if session is not None:
-            seen = (seen - session[r][0]) / session[r][1]
+        seen = standardized(r, encoder.local_contrast(hp, r))
         if config.decoder_target == "highpass":
             seen = torch.cat([seen, hp], dim=1)
         elif config.decoder_target == "clean":
-            target = encoder.input_transform(clean, r)
-            if session is not None:  # the input's own standardization, without the photometric augmentation
-                target = (target - session[r][0]) / session[r][1]
-            seen = torch.cat([seen, target], dim=1)
+            # The input's own standardization, without the photometric augmentation.
+            seen = torch.cat([seen, standardized(r, encoder.input_transform(clean, r))], dim=1)
         elif config.decoder_target == "intensity":
             intensity = (clean * NORMALIZATION["std"] + NORMALIZATION["mean"]) / NORMALIZATION["std"]
             seen = torch.cat([seen, intensity], dim=1)

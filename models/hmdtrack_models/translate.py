@@ -13,7 +13,6 @@ import numpy as np
 import torch
 
 from .data import ROLES, load_recordings
-from .encoder import causal_session_standardize
 from .train import load_checkpoint
 
 TILE = 96  # pixels per image in the grid
@@ -42,8 +41,9 @@ def translate(checkpoint: str | Path, recording: str | Path, out: str | Path, fr
     enc = model.encoder
     with torch.no_grad():
         if enc.session_normalization:  # the recording is one session: every frame is encoded, as at run time
-            everything = {r: torch.from_numpy(data.inputs[r]) for r in ROLES}
-            mu = enc.encode_session(everything, R=torch.full((len(data),), float(real)))[0][torch.from_numpy(pick)]
+            session = enc.session_inputs({r: torch.from_numpy(data.inputs[r]) for r in ROLES})
+            shown = {r: x[torch.from_numpy(pick)] for r, x in session.items()}  # D's units too
+            mu, _ = enc.encode_standardized(shown)
         else:
             mu, _ = enc(*(H[r] for r in ROLES), R=R_own)
         # D decodes standardized images (HeadsetEncoder.standardize): undone with the statistics of
@@ -56,10 +56,7 @@ def translate(checkpoint: str | Path, recording: str | Path, out: str | Path, fr
 
         own = undo(model.decoder(mu, R_own), k_own)
         other = undo(model.decoder(mu, 1 - R_own), k_other)
-        if enc.session_normalization:  # D's units: the images standardized with their session's statistics
-            shown = {r: causal_session_standardize(enc.input_transform(everything[r], r), enc.session_floor)[
-                torch.from_numpy(pick)] for r in ROLES}
-        else:
+        if not enc.session_normalization:
             shown = {r: enc.input_transform(H[r], r) for r in ROLES}
     if enc.highpass_sigma > 0 or enc.session_normalization:  # no fixed range: each camera's from its inputs
         ranges = {r: tuple(np.percentile(shown[r].numpy(), (1, 99))) for r in ROLES}

@@ -346,3 +346,18 @@ def test_tracker_of_a_session_package_matches_an_independent_python_pipeline(tmp
     assert [r.timestamp for r in ours] == [t for t, _ in ref]
     # As test_pipeline.py's bound: the same graph and inputs up to resize rounding.
     assert max(float(np.abs(r.z.astype(np.float64) - z).max()) for r, (_, z) in zip(ours, ref)) < 1e-4
+
+
+def test_translate_shows_a_session_as_the_runtime_standardizes_it(tmp_path, real_recording, synthetic_recording):
+    import cv2
+    from hmdtrack_models.translate import TILE, translate
+
+    ckpt = train(session_config(tmp_path, real_recording, synthetic_recording, steps=1), progress=False)
+    grid = cv2.imread(str(translate(ckpt, real_recording, tmp_path / "grid.png", frames=2)), cv2.IMREAD_GRAYSCALE)
+    assert grid.shape == (54 + 2 * (3 * TILE) + 4, 3 * TILE)
+    # The recording's first frame is its session's mean so far: standardized, nothing is left of it. The
+    # last one, standardized with the whole recording's statistics, shows the face's movement.
+    first, last = grid[54:54 + TILE], grid[54 + 3 * TILE + 4:54 + 4 * TILE + 4]
+    for k in range(3):
+        assert np.ptp(first[:, k * TILE:(k + 1) * TILE]) == 0
+        assert np.ptp(last[:, k * TILE:(k + 1) * TILE]) > 100
