@@ -361,3 +361,37 @@ def test_translate_shows_a_session_as_the_runtime_standardizes_it(tmp_path, real
     for k in range(3):
         assert np.ptp(first[:, k * TILE:(k + 1) * TILE]) == 0
         assert np.ptp(last[:, k * TILE:(k + 1) * TILE]) > 100
+
+
+def test_session_horizon_reaches_every_tracker_and_the_cli(tmp_path, real_recording, default_model):
+    # The Encoder's forgetting is checked against PyTorch above; here each way of running a package passes
+    # it on: the replay tracker gives the codes an Encoder with that horizon gives, frame by frame, the
+    # live tracker and `hmdtrack run --session-horizon` the replay tracker's z.
+    import subprocess
+    import sys
+
+    p = hmdtrack.ModelPackage.load(str(default_model))
+    frames, _ = frames_of(real_recording, p)
+    want = run_all(hmdtrack.Encoder(p, intra_op_threads=1, session_horizon=3), frames)
+    tracked = list(hmdtrack.Tracker(str(real_recording), str(default_model), intra_op_threads=1, session_horizon=3))
+    y = np.stack([r.y for r in tracked])
+    np.testing.assert_allclose(y, want, atol=1e-5)
+    unforgetting = np.stack([r.y for r in hmdtrack.Tracker(str(real_recording), str(default_model))])
+    assert np.abs(unforgetting - y)[10:].max() > 1e-3  # the horizon is used: later frames differ
+    z = np.stack([r.z for r in tracked])
+    live = hmdtrack.LiveTracker.replay(str(real_recording), str(default_model), session_horizon=3)
+    live.start()
+    got = []
+    while (r := live.next(2.0)) is not None:
+        got.append(r.z)
+    live.stop()
+    np.testing.assert_allclose(np.stack(got), z, atol=1e-6)
+    out = tmp_path / "z.csv"
+    run = subprocess.run([sys.executable, "-m", "hmdtrack", "run", "--recording", str(real_recording), "--model",
+                          str(default_model), "--session-horizon", "3", "--out", str(out), "--quiet"],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    table = np.array([[float(v) for v in line.split(",")] for line in out.read_text().splitlines()[1:]])
+    np.testing.assert_allclose(table[:, 1:], z, atol=1e-6)
+    with pytest.raises(hmdtrack.Error, match="session_horizon must be 0"):
+        hmdtrack.Tracker(str(real_recording), str(default_model), session_horizon=-1)

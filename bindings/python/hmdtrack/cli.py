@@ -43,7 +43,7 @@ def _run(args: argparse.Namespace) -> int:
             return 2
         osc = (host or "127.0.0.1", int(port))
     common = {"intra_op_threads": args.threads, "int8": args.int8, "osc": osc, "provider": args.provider,
-              "inference_cpu": args.inference_cpu,
+              "inference_cpu": args.inference_cpu, "session_horizon": args.session_horizon,
               "csv": None if args.out is None else str(args.out),
               "calibration": None if args.calibration is None else str(args.calibration)}
     if (args.recording is None) == (not args.v4l2):
@@ -288,6 +288,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="also write every headset frame's encoder input tensors as .npy (what the encoder sees)")
     run.add_argument("--calibration", type=Path,
                      help="headset calibration file: each camera's crop box (docs/calibration.md)")
+    run.add_argument("--session-horizon", type=int, default=0, metavar="N",
+                     help="a session-normalized model's statistics forget exponentially, each new frame weighing "
+                          "1/(N+1) once N are in (0: every frame since the session began alike)")
     run.add_argument("--quiet", action="store_true", help="no per-frame rows on stdout")
     run.set_defaults(func=_run)
 

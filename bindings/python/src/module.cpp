@@ -421,14 +421,15 @@ NB_MODULE(_core, m) {
   nb::class_<Tracker>(m, "Tracker", "Deterministic replay of a recording through sync, preprocessing, encoder and regressor.")
       .def("__init__", [](Tracker* self, const std::filesystem::path& recording, const std::filesystem::path& model,
                           int threads, bool int8, const std::map<std::string, std::array<int, 4>>& crops,
-                          std::optional<std::filesystem::path> calibration) {
+                          std::optional<std::filesystem::path> calibration, int session_horizon) {
             TrackerOptions options;
             options.encoder = {threads, int8};
+            options.encoder.session_horizon = session_horizon;
             options.crops = crops_or_calibration(crops, calibration);
             nb::gil_scoped_release release;
             new (self) Tracker(recording, model, options);
           }, "recording"_a, "model"_a, "intra_op_threads"_a = 0, "int8"_a = false,
-          "crops"_a = std::map<std::string, std::array<int, 4>>{}, "calibration"_a = nb::none())
+          "crops"_a = std::map<std::string, std::array<int, 4>>{}, "calibration"_a = nb::none(), "session_horizon"_a = 0)
       .def("__iter__", [](nb::handle self) { return self; })
       .def("__next__", [](Tracker& t) {
             auto result = std::make_unique<TrackResult>();
@@ -534,7 +535,7 @@ NB_MODULE(_core, m) {
                                const std::map<std::string, std::array<int, 4>>& crops,
                                std::optional<std::pair<std::string, int>> osc, std::optional<std::filesystem::path> csv,
                                std::optional<std::filesystem::path> calibration, bool preload, const std::string& provider,
-                               std::optional<int> inference_cpu) {
+                               std::optional<int> inference_cpu, int session_horizon) {
             ReplayOptions replay;
             replay.preload = preload;
             replay.realtime = realtime;
@@ -543,6 +544,7 @@ NB_MODULE(_core, m) {
             LiveTrackerOptions options;
             // Live, ONNX Runtime's threads sleep between frames and leave the cores to capture.
             options.encoder = {threads, int8, provider, /*spin=*/!realtime};
+            options.encoder.session_horizon = session_horizon;
             options.crops = crops_or_calibration(crops, calibration);
             // Deterministic replay never drops: the queue holds the source back instead.
             options.capture_policy = realtime ? DropPolicy::drop_oldest : DropPolicy::block;
@@ -552,12 +554,12 @@ NB_MODULE(_core, m) {
           }, "recording"_a, "model"_a, "realtime"_a = false, "speed"_a = 1.0, "loop"_a = false,
           "intra_op_threads"_a = 0, "int8"_a = false, "crops"_a = std::map<std::string, std::array<int, 4>>{},
           "osc"_a = nb::none(), "csv"_a = nb::none(), "calibration"_a = nb::none(), "preload"_a = false, "provider"_a = "cpu",
-          "inference_cpu"_a = nb::none(), nb::rv_policy::take_ownership,
+          "inference_cpu"_a = nb::none(), "session_horizon"_a = 0, nb::rv_policy::take_ownership,
           "A tracker replaying a recording: realtime (paced, may drop like a live camera) or deterministic.")
       .def_static("v4l2", [](const std::vector<std::map<std::string, std::string>>& cameras, const std::filesystem::path& model,
                              int threads, bool int8, std::optional<std::pair<std::string, int>> osc,
                              std::optional<std::filesystem::path> csv, std::optional<std::filesystem::path> calibration,
-                             const std::string& provider, std::optional<int> inference_cpu) {
+                             const std::string& provider, std::optional<int> inference_cpu, int session_horizon) {
             std::vector<V4l2Camera> cams;
             for (const auto& c : cameras) {
               const SourceCamera s = camera_arg(c, "v4l2");
@@ -575,30 +577,32 @@ NB_MODULE(_core, m) {
             }
             LiveTrackerOptions options;
             options.encoder = {threads, int8, provider, /*spin=*/false};
+            options.encoder.session_horizon = session_horizon;
             options.crops = crops_or_calibration({}, calibration);
             options.inference_cpu = inference_cpu.value_or(kAutoCpu);
             return make_live(std::make_unique<V4l2Source>(cams), model, options, osc, csv);
           }, "cameras"_a, "model"_a, "intra_op_threads"_a = 0, "int8"_a = false, "osc"_a = nb::none(),
           "csv"_a = nb::none(), "calibration"_a = nb::none(), "provider"_a = "cpu", "inference_cpu"_a = nb::none(),
-          nb::rv_policy::take_ownership,
+          "session_horizon"_a = 0, nb::rv_policy::take_ownership,
           "A live tracker on V4L2 cameras: cameras = [{'device': '/dev/video0', 'role': 'mouth', 'width': '400', "
           "'height': '400', 'format': 'gray8', 'rate_hz': '90', 'exposure': '40'}, ...].")
       .def_static("push_source", [](const std::vector<std::map<std::string, std::string>>& cameras,
                                     const std::filesystem::path& model, int threads, bool int8, bool realtime,
                                     std::optional<std::pair<std::string, int>> osc, std::optional<std::filesystem::path> csv,
                                     std::optional<std::filesystem::path> calibration, const std::string& provider,
-                                    std::optional<int> inference_cpu) {
+                                    std::optional<int> inference_cpu, int session_horizon) {
             std::vector<SourceCamera> cams;
             for (const auto& c : cameras) cams.push_back(camera_arg(c, "push"));
             LiveTrackerOptions options;
             options.encoder = {threads, int8, provider, /*spin=*/!realtime};
+            options.encoder.session_horizon = session_horizon;
             options.capture_policy = realtime ? DropPolicy::drop_oldest : DropPolicy::block;
             options.crops = crops_or_calibration({}, calibration);
             options.inference_cpu = inference_cpu.value_or(kAutoCpu);
             return make_live(std::make_unique<PushSource>(cams), model, options, osc, csv);
           }, "cameras"_a, "model"_a, "intra_op_threads"_a = 0, "int8"_a = false, "realtime"_a = true,
           "osc"_a = nb::none(), "csv"_a = nb::none(), "calibration"_a = nb::none(), "provider"_a = "cpu",
-          "inference_cpu"_a = nb::none(), nb::rv_policy::take_ownership,
+          "inference_cpu"_a = nb::none(), "session_horizon"_a = 0, nb::rv_policy::take_ownership,
           "A tracker fed by push(): cameras = [{'role': 'mouth', 'width': '400', 'height': '400', 'format': 'gray8', "
           "'rate_hz': '90'}, ...]. realtime: a full queue drops its oldest frame; else push() waits.")
       .def("push", [](LiveTracker& t, const std::string& role_name, nb::handle array, Timestamp device_ns,

@@ -198,7 +198,28 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
     }
     const char* listed = m.session ? "manifest.json's 'inputs' and 'session'" : "manifest.json's 'inputs'";
 
-    // The graph must take exactly those inputs, each of its shape.
+    // The graph must take exactly those inputs and give those outputs, float32, each of its shape: a
+    // batch axis of -1 may also be 1, and an output's graph may leave any axis unknown (-1).
+    auto check = [&d](const char* what, const std::string& name, const Ort::TypeInfo& info, std::vector<int64_t> want,
+                      bool unknown_ok) {
+      if (info.GetONNXType() != ONNX_TYPE_TENSOR) d.fail(std::string(what) + " '" + name + "' is not a tensor");
+      const auto tensor = info.GetTensorTypeAndShapeInfo();
+      if (tensor.GetElementType() != ONNX_TENSOR_ELEMENT_DATA_TYPE_FLOAT) {
+        d.fail(std::string(what) + " '" + name + "' has element type " + std::to_string(tensor.GetElementType()) +
+               " (ONNX TensorProto.DataType), expected 1 (float32)");
+      }
+      const std::vector<int64_t> shape = tensor.GetShape();
+      bool ok = shape.size() == want.size();
+      for (std::size_t k = 0; ok && k < shape.size(); ++k) {
+        ok = shape[k] == want[k] || (shape[k] < 0 && (unknown_ok || k == 0)) ||
+             (k == 0 && shape[0] == 1 && want[0] <= 1);
+      }
+      if (!ok) {
+        if (!want.empty() && want[0] < 0) want[0] = 1;
+        d.fail(std::string(what) + " '" + name + "' has shape " + shape_string(shape) + ", manifest.json says " +
+               shape_string(want));
+      }
+    };
     const std::size_t n_inputs = d.session.GetInputCount();
     if (n_inputs != want_in.size()) {
       d.fail("the encoder has " + std::to_string(n_inputs) + " inputs, " + listed + " list " + std::to_string(want_in.size()));
@@ -208,23 +229,17 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
       const std::string name = d.session.GetInputNameAllocated(i, allocator).get();
       auto it = std::find_if(want_in.begin(), want_in.end(), [&](const Tensor& t) { return t.name == name; });
       if (it == want_in.end()) d.fail("graph input '" + name + "' is not in " + listed);
-      const std::vector<int64_t> shape = d.session.GetInputTypeInfo(i).GetTensorTypeAndShapeInfo().GetShape();
-      bool ok = shape.size() == it->shape.size();
-      for (std::size_t k = 0; ok && k < shape.size(); ++k) {
-        ok = shape[k] == it->shape[k] || (k == 0 && (shape[0] < 0 || shape[0] == 1) && it->shape[0] <= 1);
-      }
-      if (!ok) {
-        std::vector<int64_t> said = it->shape;
-        if (!said.empty() && said[0] < 0) said[0] = 1;
-        d.fail("graph input '" + name + "' has shape " + shape_string(shape) + ", manifest.json says " + shape_string(said));
-      }
+      check("graph input", name, d.session.GetInputTypeInfo(i), it->shape, false);
     }
     std::vector<std::string> outputs;
     for (std::size_t i = 0; i < d.session.GetOutputCount(); ++i) outputs.emplace_back(d.session.GetOutputNameAllocated(i, allocator).get());
     for (const Tensor& want : want_out) {
-      if (std::find(outputs.begin(), outputs.end(), want.name) == outputs.end()) {
+      auto it = std::find(outputs.begin(), outputs.end(), want.name);
+      if (it == outputs.end()) {
         d.fail("the encoder has no output '" + want.name + "' (" + (m.session ? "manifest.json encoder.outputs or session" : "manifest.json encoder.outputs") + ")");
       }
+      check("graph output", want.name, d.session.GetOutputTypeInfo(static_cast<std::size_t>(it - outputs.begin())),
+            want.shape, true);
     }
 
     if (options.slots < 1) throw Error("EncoderOptions: slots must be at least 1");
