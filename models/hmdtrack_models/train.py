@@ -53,6 +53,7 @@ class TrainConfig:
     out: str = "train"
     steps: int = 1000
     batch: int = 16
+    real_batch: int = 0  # the tracking VAE's real frames per batch, the rest synthetic (0: half, batch // 2)
     lr: float = 2e-4
     lr_schedule: str = "constant"  # or "cosine": lr · ½(1 + cos(π · step / steps)), see learning_rate()
     seed: int = 0
@@ -118,6 +119,9 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
         raise ValueError("train: give at least one --synthetic recording (z is learned from them)")
     if not config.real and not config.baseline:
         raise ValueError("train: the tracking VAE needs --real recordings too (or train the --baseline)")
+    if not config.baseline and config.real_batch and not 0 < config.real_batch < config.batch:
+        raise ValueError(f"train: --real-batch must be from 1 to {config.batch - 1} (a batch of {config.batch} with "
+                         f"synthetic frames in it), got {config.real_batch}")
     ranges = (("augment-shift", config.augment_shift, 0.5), ("augment-scale", config.augment_scale, 1.0),
               ("augment-gain", config.augment_gain, 1.0), ("augment-rotation", config.augment_rotation, 180.0),
               ("augment-blur", config.augment_blur, math.inf), ("contrast-sigma", config.contrast_sigma, math.inf),
@@ -401,8 +405,9 @@ def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainCon
 
 
 def _batch(data: FrameSet, syn_idx, real_idx, config: TrainConfig, g: torch.Generator) -> dict:
-    """Half synthetic, half real frames (all synthetic for the baseline), drawn with replacement."""
-    n_real = 0 if config.baseline or len(real_idx) == 0 else config.batch // 2
+    """`real_batch` real frames (half the batch unless set), the rest synthetic (all synthetic for the baseline),
+    drawn with replacement."""
+    n_real = 0 if config.baseline or len(real_idx) == 0 else (config.real_batch or config.batch // 2)
     pick_s = syn_idx[torch.randint(len(syn_idx), (config.batch - n_real,), generator=g).numpy()]
     pick_r = real_idx[torch.randint(len(real_idx), (n_real,), generator=g).numpy()] if n_real else pick_s[:0]
     idx = np.concatenate([pick_s, pick_r])

@@ -542,3 +542,23 @@ def test_diagnosis_reports_what_y_holds_and_what_the_decoder_gives_back(tmp_path
     # (not 1: the new recording's mean z is not quite the others', which is what the map predicts about)
     assert diagnose.centered_ridge_r2(y_each, z_each, y_new, z_new, diagnose.CROSS_RIDGE) > 0.98
     np.testing.assert_allclose(diagnose.running_mean(np.array([[1.0], [3.0], [8.0]]))[:, 0], [1, 2, 4])
+
+
+def test_real_batch_sets_the_vaes_mix_of_real_and_synthetic_frames(tmp_path, real_recording, synthetic_recording):
+    from dataclasses import replace
+
+    from hmdtrack_models.data import load_recordings
+    from hmdtrack_models.train import _batch
+
+    cfg = config(tmp_path, real_recording, synthetic_recording, batch=12)
+    data = load_recordings([*cfg.synthetic, *cfg.real], cfg.inputs(), cfg.z_dim)
+    syn_idx, real_idx = np.nonzero(~data.real)[0], np.nonzero(data.real)[0]
+    for real_batch, want in ((0, 6), (1, 1), (9, 9)):  # 0: half the batch
+        picked = _batch(data, syn_idx, real_idx, replace(cfg, real_batch=real_batch), torch.Generator())
+        assert picked["real"].sum() == want and len(picked["real"]) == 12
+        assert np.isfinite(picked["z"][~picked["real"]]).all()  # the synthetic ones carry their z
+    p = subprocess.run([sys.executable, "-m", "hmdtrack", "train", "--real", str(real_recording), "--synthetic",
+                        str(synthetic_recording), "--out", str(tmp_path / "bad"), "--steps", "1", "--batch", "8",
+                        "--real-batch", "8", "--quiet"], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2 and "--real-batch must be from 1 to 7" in p.stderr, p.stderr
+    assert not (tmp_path / "bad").exists()

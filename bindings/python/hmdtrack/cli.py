@@ -324,6 +324,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--out", type=Path, required=True, help="training folder: checkpoint.pt, metrics.csv")
     tr.add_argument("--steps", type=int)
     tr.add_argument("--batch", type=int)
+    tr.add_argument("--real-batch", type=int, metavar="N",
+                    help="the tracking VAE's real frames in each batch of --batch (default half; the rest synthetic)")
     tr.add_argument("--lr", type=float)
     tr.add_argument("--lr-schedule", choices=("constant", "cosine"),
                     help="constant (the default) or decayed along half a cosine to 0 at the last step")
