@@ -114,5 +114,5 @@ def test_graph_outputs_and_element_types_are_checked_against_the_manifest(tmp_pa
         hmdtrack.Encoder(narrow)
     # An image input of another element type than float32.
     double = _package_with_graph(tmp_path, default_model, "double", mouth_type=11)  # TensorProto.DOUBLE
-    with pytest.raises(hmdtrack.Error, match=r"graph input 'mouth' has element type 11 .*expected 1 \(float32\)"):
+    with pytest.raises(hmdtrack.Error, match=r"graph input 'mouth' has element type float64, expected float32"):
         hmdtrack.Encoder(double)

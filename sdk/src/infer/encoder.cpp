@@ -80,6 +80,23 @@ std::string shape_string(const std::vector<int64_t>& shape) {
   return s + "]";
 }
 
+/// An ONNX tensor element type by its numpy name, or by its TensorProto.DataType number.
+std::string element_type_name(ONNXTensorElementDataType type) {
+  switch (type) {
+    case ONNX_TENSOR_ELEMENT_DATA_TYPE_FLOAT: return "float32";
+    case ONNX_TENSOR_ELEMENT_DATA_TYPE_UINT8: return "uint8";
+    case ONNX_TENSOR_ELEMENT_DATA_TYPE_INT8: return "int8";
+    case ONNX_TENSOR_ELEMENT_DATA_TYPE_UINT16: return "uint16";
+    case ONNX_TENSOR_ELEMENT_DATA_TYPE_INT16: return "int16";
+    case ONNX_TENSOR_ELEMENT_DATA_TYPE_INT32: return "int32";
+    case ONNX_TENSOR_ELEMENT_DATA_TYPE_INT64: return "int64";
+    case ONNX_TENSOR_ELEMENT_DATA_TYPE_FLOAT16: return "float16";
+    case ONNX_TENSOR_ELEMENT_DATA_TYPE_DOUBLE: return "float64";
+    case ONNX_TENSOR_ELEMENT_DATA_TYPE_BFLOAT16: return "bfloat16";
+    default: return "number " + std::to_string(static_cast<int>(type));
+  }
+}
+
 }  // namespace
 
 struct Encoder::Impl {
@@ -205,8 +222,8 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
       if (info.GetONNXType() != ONNX_TYPE_TENSOR) d.fail(std::string(what) + " '" + name + "' is not a tensor");
       const auto tensor = info.GetTensorTypeAndShapeInfo();
       if (tensor.GetElementType() != ONNX_TENSOR_ELEMENT_DATA_TYPE_FLOAT) {
-        d.fail(std::string(what) + " '" + name + "' has element type " + std::to_string(tensor.GetElementType()) +
-               " (ONNX TensorProto.DataType), expected 1 (float32)");
+        d.fail(std::string(what) + " '" + name + "' has element type " + element_type_name(tensor.GetElementType()) +
+               ", expected float32");
       }
       const std::vector<int64_t> shape = tensor.GetShape();
       bool ok = shape.size() == want.size();
