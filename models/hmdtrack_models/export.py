@@ -15,7 +15,12 @@ from .encoder import ROLES, HeadsetEncoder, session_standardize
 
 OPSET = 17
 INT8_FILE = "encoder_int8.onnx"
-CALIBRATION_FRAMES = 300  # real headset frames the int8 encoder's activation ranges are measured on
+CALIBRATION_FRAMES = 300  # real headset frames the int8 encoder's activation ranges are measured and judged on
+# The int8 encoder's activation ranges: (name, onnxruntime CalibrationMethod, extra options), each tried,
+# the one whose mu_y stays nearest the float encoder's kept (quantize_int8).
+INT8_CALIBRATIONS = (("min-max", "MinMax", ()),
+                     ("99.999th percentile", "Percentile", (("CalibPercentile", 99.999),)),
+                     ("99.99th percentile", "Percentile", (("CalibPercentile", 99.99),)))
 # Inputs are intensities in [0, 1] mapped to [-1, 1]: x = (p / p_max - 0.5) / 0.5.
 DEFAULT_NORMALIZATION = {"mean": 0.5, "std": 0.5}
 
@@ -88,11 +93,19 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
     """A statically quantized copy of the encoder (ONNX Runtime's quantization tools): QDQ format,
     int8 weights per output channel, uint8 activations whose ranges are measured on real headset
     frames of `calibration_recording`, preprocessed exactly as at run time (with `session`, the
-    manifest's session block, each frame fed with the statistics of the recording so far). Returns what
+    manifest's session block, each frame fed with the statistics of the recording so far), by the one of
+    INT8_CALIBRATIONS whose mu_y stays nearest the float encoder's on other frames of it. Returns what
     was done."""
     import hmdtrack
     import onnx
-    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+    import onnxruntime
+    from onnxruntime.quantization import (
+        CalibrationDataReader,
+        CalibrationMethod,
+        QuantFormat,
+        QuantType,
+        quantize_static,
+    )
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
     reader = hmdtrack.RecordingReader(str(calibration_recording))
@@ -110,25 +123,47 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
         raise hmdtrack.Error(f"{calibration_recording}: {len(batches)} complete headset frames; int8 calibration "
                              f"needs at least 10")
     pick = np.linspace(0, len(batches) - 1, min(frames, len(batches))).round().astype(int)
+    # Ranges are measured on every other picked frame; the frames between judge them: the calibration
+    # whose int8 mu_y stays nearest the float encoder's there is kept (its relative RMS error). min-max
+    # ranges follow a few outlying activations, which costs the rest of a tensor its resolution: on
+    # session 13's default the int8 encoder scored r2 0.35 against the float one's 0.47 with them, 0.45
+    # with the 99.99th percentile (models/README.md, session 13) — chosen here without any labelled frame.
+    fit, judge = pick[0::2], pick[1::2]
+    floating = onnxruntime.InferenceSession(str(float_model), providers=["CPUExecutionProvider"])
+    mu_name = floating.get_outputs()[0].name
+    want = np.concatenate([floating.run([mu_name], batches[k])[0] for k in judge])
 
     class Frames(CalibrationDataReader):
         def __init__(self):
-            self.it = iter(batches[k] for k in pick)
+            self.it = iter(batches[k] for k in fit)
 
         def get_next(self):
             return next(self.it, None)
 
     pre = out.with_suffix(".pre.onnx")
+    trial = out.with_suffix(".trial.onnx")
+    errors = {}
     try:
         quant_pre_process(str(float_model), str(pre), skip_symbolic_shape=True)
         fixed = input_transform_nodes(onnx.load(str(pre)))
-        quantize_static(str(pre), str(out), Frames(), quant_format=QuantFormat.QDQ, per_channel=True,
-                        weight_type=QuantType.QInt8, activation_type=QuantType.QUInt8, nodes_to_exclude=fixed)
+        for name, method, options in INT8_CALIBRATIONS:
+            quantize_static(str(pre), str(trial), Frames(), quant_format=QuantFormat.QDQ, per_channel=True,
+                            weight_type=QuantType.QInt8, activation_type=QuantType.QUInt8, nodes_to_exclude=fixed,
+                            calibrate_method=getattr(CalibrationMethod, method), extra_options=dict(options))
+            quantized = onnxruntime.InferenceSession(str(trial), providers=["CPUExecutionProvider"])
+            got = np.concatenate([quantized.run([mu_name], batches[k])[0] for k in judge])
+            errors[name] = float(np.sqrt(np.mean((got - want) ** 2) / np.mean((want - want.mean(0)) ** 2)))
+            if errors[name] == min(errors.values()):
+                trial.replace(out)
     finally:
         pre.unlink(missing_ok=True)
-    return {"format": "QDQ", "weights": "int8, per channel", "activations": "uint8, per tensor, min-max",
+        trial.unlink(missing_ok=True)
+    best = min(errors, key=errors.get)
+    return {"format": "QDQ", "weights": "int8, per channel", "activations": f"uint8, per tensor, {best}",
             "float": "the fixed input transform (log high-pass, standardization by modality or session)",
-            "calibration_recording": str(calibration_recording), "calibration_frames": len(pick)}
+            "calibration_recording": str(calibration_recording), "calibration_frames": len(fit),
+            "judged_on_frames": len(judge),
+            "relative_rms_error_of_mu_y": {name: round(e, 5) for name, e in errors.items()}}
 
 
 def input_transform_nodes(model) -> list[str]:

@@ -77,6 +77,12 @@ def test_int8_export_stays_close_to_pytorch(tmp_path, real_recording, synthetic_
     package = export_checkpoint(ckpt, tmp_path / "pkg", "test", int8_calibration=real_recording)
     p = hmdtrack.ModelPackage.load(str(package))
     assert p.encoder_path(int8=True).name == "encoder_int8.onnx"
+    # Every calibration method was tried, judged on frames it was not measured on, and the nearest kept.
+    made = json.loads((package / "manifest.json").read_text())["producer"]["int8"]
+    errors = made["relative_rms_error_of_mu_y"]
+    assert set(errors) == {"min-max", "99.999th percentile", "99.99th percentile"}
+    assert made["activations"] == f"uint8, per tensor, {min(errors, key=errors.get)}"
+    assert made["calibration_frames"] + made["judged_on_frames"] == 52  # the fixture's headset frames
     int8 = hmdtrack.Encoder(p, intra_op_threads=1, int8=True)
     model, _, _ = load_checkpoint(ckpt)
     got, want = [], []
