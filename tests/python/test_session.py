@@ -316,23 +316,35 @@ def test_live_reset_session_starts_a_new_session_mid_stream(tmp_path, real_recor
     p = hmdtrack.ModelPackage.load(package)
     frames, _ = frames_of(real_recording, p)
     A, b = (np.load(f"{package}/regressor_{x}.npy").astype(np.float64) for x in ("A", "b"))
-    live = hmdtrack.LiveTracker.replay(str(real_recording), package)
+    # Frames pushed set by set, so that no set is encoded ahead of the test: a replay source may run the
+    # whole recording through the encoder before its results are read (the result queue holds 64), and
+    # where the reset lands then depends on the machine's load.
+    reader = hmdtrack.RecordingReader(str(real_recording))
+    sets = list(hmdtrack.Tracker(str(real_recording), package))
+    cams = [{"role": c.role, "width": str(c.width), "height": str(c.height), "rate_hz": str(c.rate_hz)}
+            for c in reader.cameras]
+    live = hmdtrack.LiveTracker.push_source(cams, package, realtime=False)
     live.start()
-    got = [live.next(2.0) for _ in range(20)]
-    live.reset_session()  # the set the encoder runs next starts a new session: one of the next few
-    while (r := live.next(2.0)) is not None:
-        got.append(r)
+
+    def push(results):
+        for r in results:
+            for k, role in enumerate(hmdtrack.ROLES):
+                image = reader.read_image(reader.camera_for_role(role), int(r.frame_index[k]))
+                assert live.push(role, image, int(r.frame_timestamps[k]))
+
+    push(sets[:20])
+    got = [live.next(5.0) for _ in range(20)]
+    live.reset_session()  # the set the encoder runs next, set 20, starts a new session
+    push(sets[20:])
+    got += [live.next(5.0) for _ in sets[20:]]
     live.stop()
+    assert [r.timestamp for r in got] == [r.timestamp for r in sets]
     z = np.stack([r.z for r in got]).astype(np.float64)
-    # A new session from frame k on gives the later frames' z; only for one k near the reset is it what the
-    # live tracker gave (sets 20-22: at most two were already preprocessed when it was called).
-    starts = []
-    for k in range(18, 25):
-        encoder = hmdtrack.Encoder(p, intra_op_threads=1)
-        fresh = np.stack([A @ encoder.run(*(f["inputs"][r] for r in hmdtrack.ROLES))[0] + b for f in frames[k:]])
-        if np.abs(fresh - z[k:]).max() < 1e-4:
-            starts.append(k)
-    assert len(starts) == 1 and 20 <= starts[0] <= 22, starts
+    np.testing.assert_allclose(z[:20], np.stack([r.z for r in sets[:20]]), atol=1e-6)  # the first session
+    encoder = hmdtrack.Encoder(p, intra_op_threads=1)
+    fresh = np.stack([A @ encoder.run(*(f["inputs"][r] for r in hmdtrack.ROLES))[0] + b for f in frames[20:]])
+    assert np.abs(fresh - z[20:]).max() < 1e-4  # a new session from set 20 on
+    assert np.abs(z[20:] - np.stack([r.z for r in sets[20:]])).max() > 1e-3  # and not the old one
 
 
 def test_tracker_of_a_session_package_matches_an_independent_python_pipeline(tmp_path, real_recording,
