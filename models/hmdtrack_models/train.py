@@ -229,6 +229,12 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
                 # D reconstructs the images as the encoder sees them: standardized per pixel.
                 loss, parts = loss_eq9(result["H"], result, z, synthetic=1 - R,
                                        lambdas=(LAMBDA_H, config.lambda_a, config.lambda_y))
+            if not torch.isfinite(loss):
+                # Before the step, so that the weights and the checkpoint on disk stay the last finite ones.
+                terms = ", ".join(f"{k} {parts[k].item():.4g}" for k in ("H", "A", "KL"))
+                raise DivergedError(f"train: the loss is {loss.item()} at step {step + 1} ({terms}); "
+                                       f"{ckpt_path} holds the last checkpoint before it. Lower --lr "
+                                       f"({learning_rate(config, step):g} at this step).")
             loss.backward()
             optimizer.step()
             step += 1
@@ -249,6 +255,10 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     if world > 1:
         torch.distributed.barrier()
     return ckpt_path
+
+
+class DivergedError(RuntimeError):
+    """The loss became infinite or NaN: training stopped before the step that would have spread it."""
 
 
 LR_SCHEDULES = ("constant", "cosine")

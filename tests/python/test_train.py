@@ -568,3 +568,25 @@ def test_real_batch_sets_the_vaes_mix_of_real_and_synthetic_frames(tmp_path, rea
                         "--real-batch", "8", "--quiet"], capture_output=True, text=True, timeout=300)
     assert p.returncode == 2 and "--real-batch must be from 1 to 7" in p.stderr, p.stderr
     assert not (tmp_path / "bad").exists()
+
+
+def test_a_loss_that_turns_nan_stops_training_and_keeps_the_last_finite_checkpoint(tmp_path, monkeypatch,
+                                                                                  real_recording,
+                                                                                  synthetic_recording):
+    import hmdtrack_models.train as training
+
+    real_loss, calls = training.loss_eq9, []
+
+    def nan_at_third_step(*args, **kwargs):
+        calls.append(1)
+        total, parts = real_loss(*args, **kwargs)
+        return (total * float("nan"), parts) if len(calls) == 3 else (total, parts)
+
+    monkeypatch.setattr(training, "loss_eq9", nan_at_third_step)
+    cfg = config(tmp_path, real_recording, synthetic_recording, steps=6, checkpoint_every=2)
+    with pytest.raises(training.DivergedError, match=r"the loss is nan at step 3 \(H .*\).*Lower --lr"):
+        train(cfg, progress=False)
+    state = torch.load(tmp_path / "t" / "checkpoint.pt")
+    assert state["step"] == 2
+    assert all(torch.isfinite(v).all() for v in state["model"].values() if v.is_floating_point())
+    assert len(losses(tmp_path / "t")) == 2  # no NaN row in the metrics

@@ -161,9 +161,10 @@ def _train(args: argparse.Namespace) -> int:
     config = training.TrainConfig(**given)
     try:
         path = training.train(config, resume=args.resume, progress=not args.quiet)
-    except ValueError as e:
-        print(f"hmdtrack train: {e}", file=sys.stderr)
-        return 2
+    except (ValueError, training.DivergedError) as e:
+        message = str(e) if str(e).startswith("train: ") else f"train: {e}"  # training's own say "train: "
+        print(f"hmdtrack {message}", file=sys.stderr)
+        return 1 if isinstance(e, training.DivergedError) else 2
     print(f"wrote {path}", file=sys.stderr)
     return 0
 
