@@ -48,10 +48,11 @@ REAL=$(for k in $(seq 10 169); do printf '%s ' "$OUT/data/real$k"; done)
 SESSION="--session-normalization --augment-input-noise 1 --lr-schedule cosine"
 # The two side by side, one torch thread each: this network's small convolutions run slower on two
 # threads than on one (the VAE's step: 0.38 s on two, 0.14 on one; docs/performance.md, session 11).
+# The VAE's batch: 32 synthetic frames, as many as the baseline's, and 16 real ones (models/README.md, session 13).
 # shellcheck disable=SC2086
-$HM train --real $REAL --synthetic $SYN --out "$OUT/vae" --steps "$STEPS" --batch 32 --lr 3e-4 --seed 0 \
-  --base-width "$WIDTH" --decoder-width 64 --lambda-a 5 --highpass-sigma 4 $SESSION --checkpoint-every 500 --resume \
-  --threads 1 --quiet &
+$HM train --real $REAL --synthetic $SYN --out "$OUT/vae" --steps "$STEPS" --batch 48 --real-batch 16 --lr 1e-3 \
+  --seed 0 --base-width "$WIDTH" --decoder-width 64 --lambda-a 20 --highpass-sigma 4 $SESSION --checkpoint-every 500 \
+  --resume --threads 1 --quiet &
 vae=$!
 trap 'kill "$vae" 2>/dev/null' EXIT  # the VAE's training does not outlive a failed baseline
 # shellcheck disable=SC2086
