@@ -233,8 +233,8 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
                 # Before the step, so that the weights and the checkpoint on disk stay the last finite ones.
                 terms = ", ".join(f"{k} {parts[k].item():.4g}" for k in ("H", "A", "KL"))
                 raise DivergedError(f"train: the loss is {loss.item()} at step {step + 1} ({terms}); "
-                                       f"{ckpt_path} holds the last checkpoint before it. Lower --lr "
-                                       f"({learning_rate(config, step):g} at this step).")
+                                    f"{ckpt_path} holds the last checkpoint before it. Lower --lr "
+                                    f"({learning_rate(config, step):g} at this step).")
             loss.backward()
             optimizer.step()
             step += 1
