@@ -4,6 +4,8 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import sys
 from pathlib import Path
 
@@ -147,9 +149,11 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
         quant_pre_process(str(float_model), str(pre), skip_symbolic_shape=True)
         fixed = input_transform_nodes(onnx.load(str(pre)))
         for name, method, options in INT8_CALIBRATIONS:
-            quantize_static(str(pre), str(trial), Frames(), quant_format=QuantFormat.QDQ, per_channel=True,
-                            weight_type=QuantType.QInt8, activation_type=QuantType.QUInt8, nodes_to_exclude=fixed,
-                            calibrate_method=getattr(CalibrationMethod, method), extra_options=dict(options))
+            with contextlib.redirect_stdout(io.StringIO()):  # the percentile calibrator prints its ranges
+                quantize_static(str(pre), str(trial), Frames(), quant_format=QuantFormat.QDQ, per_channel=True,
+                                weight_type=QuantType.QInt8, activation_type=QuantType.QUInt8,
+                                nodes_to_exclude=fixed, calibrate_method=getattr(CalibrationMethod, method),
+                                extra_options=dict(options))
             quantized = onnxruntime.InferenceSession(str(trial), providers=["CPUExecutionProvider"])
             got = np.concatenate([quantized.run([mu_name], batches[k])[0] for k in judge])
             errors[name] = float(np.sqrt(np.mean((got - want) ** 2) / np.mean((want - want.mean(0)) ** 2)))

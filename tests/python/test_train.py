@@ -83,6 +83,18 @@ def test_int8_export_stays_close_to_pytorch(tmp_path, real_recording, synthetic_
     assert set(errors) == {"min-max", "99.999th percentile", "99.99th percentile"}
     assert made["activations"] == f"uint8, per tensor, {min(errors, key=errors.get)}"
     assert made["calibration_frames"] + made["judged_on_frames"] == 52  # the fixture's headset frames
+    # And the file kept is the one so judged: its error on the judging frames (every other one, from the
+    # second) against the float encoder is the smallest recorded.
+    import onnxruntime
+
+    def mu_of(name):
+        graph = onnxruntime.InferenceSession(str(package / name), providers=["CPUExecutionProvider"])
+        return np.concatenate([graph.run(["mu_y"], {i["name"]: f["inputs"][i["role"]][None, None] for i in p.inputs})[0]
+                               for f in list(hmdtrack.HeadsetFrames(str(real_recording), p.inputs))[1::2]])
+
+    floating, quantized = mu_of("encoder.onnx"), mu_of("encoder_int8.onnx")
+    kept = np.sqrt(np.mean((quantized - floating) ** 2) / np.mean((floating - floating.mean(0)) ** 2))
+    assert kept == pytest.approx(min(errors.values()), abs=1e-4)
     int8 = hmdtrack.Encoder(p, intra_op_threads=1, int8=True)
     model, _, _ = load_checkpoint(ckpt)
     got, want = [], []
