@@ -232,7 +232,10 @@ def export_checkpoint(checkpoint: Path, out: Path, name: str, int8_calibration: 
     with torch.no_grad():
         A, b = (t.double().numpy() for t in model.regressor())
     kind = "synthetic-only baseline (no real frames, no decoder)" if config.baseline else "tracking VAE (eq. 9)"
-    desc = (f"{kind}, {step} steps, {config.input_size}x{config.input_size} inputs, encoder base width "
+    sizes = config.input_sizes()
+    mouth, eye = sizes["mouth"][0], sizes["eye_left"][0]
+    inputs = f"{mouth}x{mouth} inputs" if mouth == eye else f"{mouth}x{mouth} mouth and {eye}x{eye} eye inputs"
+    desc = (f"{kind}, {step} steps, {inputs}, encoder base width "
             f"{config.base_width}, kernel {config.kernel_size}; trained on {len(config.synthetic)} synthetic and "
             f"{0 if config.baseline else len(config.real)} real recordings")
     return write_package(out, model.encoder, A, b, name=name, trained=True, description=desc,

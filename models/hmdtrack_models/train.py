@@ -58,6 +58,7 @@ class TrainConfig:
     lr_schedule: str = "constant"  # or "cosine": lr · ½(1 + cos(π · step / steps)), see learning_rate()
     seed: int = 0
     input_size: int = 64
+    eye_input_size: int = 0  # the eye cameras' input side (0: input_size); models/README.md, session 14
     base_width: int = 16
     kernel_size: int = 3
     decoder_width: int = 64
@@ -86,13 +87,18 @@ class TrainConfig:
     session_normalization: bool = False  # HeadsetEncoder's: each recording standardized with its own statistics
     augment_input_noise: float = 0.0  # augmentation: white noise, std ~ U(0, this), on each session-standardized input
 
+    def input_sizes(self) -> dict[str, tuple[int, int]]:
+        """(height, width) of each role's encoder input: square, the eyes' `eye_input_size` where set."""
+        eye = self.eye_input_size or self.input_size
+        return {r: (eye, eye) if r.startswith("eye") else (self.input_size, self.input_size) for r in ROLES}
+
     def inputs(self) -> list[dict]:
-        return [{"role": r, "name": r, "width": self.input_size, "height": self.input_size, **NORMALIZATION}
-                for r in ROLES]
+        return [{"role": r, "name": r, "width": w, "height": h, **NORMALIZATION}
+                for r, (h, w) in self.input_sizes().items()]
 
 
 def build_model(config: TrainConfig) -> TrackingVAE:
-    sizes = {r: (config.input_size, config.input_size) for r in ROLES}
+    sizes = config.input_sizes()
     encoder = HeadsetEncoder(sizes, base_width=config.base_width, kernel_size=config.kernel_size,
                              highpass_sigma=config.highpass_sigma, contrast_sigma=config.contrast_sigma,
                              input_normalization=(NORMALIZATION["mean"], NORMALIZATION["std"]),
@@ -132,16 +138,20 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     for name, value, top in ranges:
         if not 0 <= value < top:
             raise ValueError(f"train: --{name} must be at least 0 and below {top:g}, got {value:g}")
+    if config.input_size < 1 or config.eye_input_size < 0:
+        raise ValueError(f"train: --input-size must be positive and --eye-input-size positive or 0 (the same), got "
+                         f"{config.input_size} and {config.eye_input_size}")
+    sides = sorted({side for size in config.input_sizes().values() for side in size})
     blur_radius = math.ceil(3 * config.decoder_blur)
-    if config.decoder_blur > 0 and blur_radius >= config.input_size:
+    if config.decoder_blur > 0 and blur_radius >= sides[0]:
         raise ValueError(f"train: --decoder-blur {config.decoder_blur:g}: the blur's radius {blur_radius} is not "
-                         f"smaller than the {config.input_size}-pixel input")
-    if config.decoder_pool < 1 or config.input_size % config.decoder_pool:
-        raise ValueError(f"train: --decoder-pool must be a positive divisor of the {config.input_size}-pixel input, "
-                         f"got {config.decoder_pool}")
-    if not 1 <= config.decoder_start <= config.input_size // config.decoder_pool:
+                         f"smaller than the {sides[0]}-pixel input")
+    if config.decoder_pool < 1 or any(side % config.decoder_pool for side in sides):
+        inputs = f"{' and '.join(map(str, sides))}-pixel input{'s' if len(sides) > 1 else ''}"
+        raise ValueError(f"train: --decoder-pool must be a positive divisor of the {inputs}, got {config.decoder_pool}")
+    if not 1 <= config.decoder_start <= sides[0] // config.decoder_pool:
         raise ValueError(f"train: --decoder-start must be from 1 to the decoder's "
-                         f"{config.input_size // config.decoder_pool}-pixel output, got {config.decoder_start}")
+                         f"{sides[0] // config.decoder_pool}-pixel output, got {config.decoder_start}")
     if not config.log_floor > 0:
         raise ValueError(f"train: --log-floor must be positive, got {config.log_floor:g}")
     if config.decoder_target not in DECODER_TARGETS:

@@ -71,6 +71,32 @@ def test_export_from_a_checkpoint_matches_pytorch(tmp_path, real_recording, synt
     assert worst_mu_difference(p, model, frames) <= 1e-4
 
 
+def test_eye_input_size_trains_exports_and_runs_the_eyes_at_their_own_size(tmp_path, real_recording,
+                                                                           synthetic_recording):
+    cfg = config(tmp_path, real_recording, synthetic_recording, steps=2, eye_input_size=64,
+                 session_normalization=True, highpass_sigma=2.0, augment_input_noise=1.0)
+    ckpt = train(cfg, progress=False)
+    model, loaded, _ = load_checkpoint(ckpt)
+    assert loaded.input_sizes() == {"mouth": (32, 32), "eye_left": (64, 64), "eye_right": (64, 64)}
+    assert {r: (b.height, b.width) for r, b in model.decoder.branches.items()} == loaded.input_sizes()
+    package = export_checkpoint(ckpt, tmp_path / "pkg", "test")
+    p = hmdtrack.ModelPackage.load(str(package))
+    assert {i["role"]: (i["height"], i["width"]) for i in p.inputs} == loaded.input_sizes()
+    assert "32x32 mouth and 64x64 eye inputs" in p.description
+    # The C++ runtime preprocesses each camera to its own size and keeps each one's session statistics.
+    frames = list(hmdtrack.HeadsetFrames(str(real_recording), p.inputs))[:8]
+    assert frames[0]["inputs"]["mouth"].shape == (32, 32) and frames[0]["inputs"]["eye_left"].shape == (64, 64)
+    encoder = hmdtrack.Encoder(p, intra_op_threads=1)
+    mu = np.stack([encoder.run(*(f["inputs"][r] for r in hmdtrack.ROLES))[0] for f in frames])
+    with torch.no_grad():
+        t_mu, _ = model.encoder.encode_session({r: torch.from_numpy(np.stack([f["inputs"][r] for f in frames]))[:, None]
+                                                for r in hmdtrack.ROLES})
+    assert np.abs(mu - t_mu.numpy()).max() <= 1e-4
+    with pytest.raises(ValueError, match="--decoder-pool must be a positive divisor of the 32 and 64-pixel inputs"):
+        train(config(tmp_path, real_recording, synthetic_recording, "bad", eye_input_size=64, decoder_pool=3),
+              progress=False)
+
+
 def test_int8_export_stays_close_to_pytorch(tmp_path, real_recording, synthetic_recording):
     cfg = config(tmp_path, real_recording, synthetic_recording, steps=30, input_size=64, base_width=8)
     ckpt = train(cfg, progress=False)
@@ -602,3 +628,23 @@ def test_a_loss_that_turns_nan_stops_training_and_keeps_the_last_finite_checkpoi
     assert state["step"] == 2
     assert all(torch.isfinite(v).all() for v in state["model"].values() if v.is_floating_point())
     assert len(losses(tmp_path / "t")) == 2  # no NaN row in the metrics
+
+
+def test_session_bound_is_what_a_reader_of_deviations_alone_can_reach(real_recording, synthetic_recording):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / "session_bound.py"
+    spec = importlib.util.spec_from_file_location("session_bound", path)
+    bound = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bound)
+    z = bound.ground_truth_z(str(real_recording))
+    # Its own mean as the offset: the whole session's deviations give z back exactly; the causal ones do not
+    # (the first frame is its own mean).
+    own = bound.bounds(z, z.mean(axis=0), warmup=4)
+    assert own["whole"] == pytest.approx(1.0) and own["causal"] < 1.0
+    # Another recording's mean: every dimension misses by the difference of the means, hand-computed.
+    other = bound.ground_truth_z(str(synthetic_recording)).mean(axis=0)
+    expected = 1.0 - np.mean((z.mean(axis=0) - other) ** 2 / z.var(axis=0))
+    assert bound.bounds(z, other)["whole"] == pytest.approx(expected, rel=1e-9) and expected < 1.0
+    np.testing.assert_allclose(bound.running_mean(z)[[0, -1]], [z[0], z.mean(axis=0)], rtol=1e-12)

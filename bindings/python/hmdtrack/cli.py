@@ -331,7 +331,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--lr-schedule", choices=("constant", "cosine"),
                     help="constant (the default) or decayed along half a cosine to 0 at the last step")
     tr.add_argument("--seed", type=int)
-    tr.add_argument("--input-size", type=int)
+    tr.add_argument("--input-size", type=int, help="encoder input side in pixels (default 64)")
+    tr.add_argument("--eye-input-size", type=int, metavar="N",
+                    help="the eye cameras' input side in pixels (default: --input-size; models/README.md)")
     tr.add_argument("--base-width", type=int)
     tr.add_argument("--kernel-size", type=int)
     tr.add_argument("--decoder-width", type=int)

@@ -1,0 +1,67 @@
+#!/usr/bin/env python3
+# SPDX-License-Identifier: Apache-2.0
+"""What an encoder that reads only how the face moves about its session's mean can reach on a recording.
+
+A session-normalized encoder (`hmdtrack train --session-normalization`) sees each image minus its
+session's mean image: how the face moves, not where it rests. Grant it the deviation of z from the
+session's mean exactly, and the one thing it cannot know, the session's mean z, at the training
+recordings' mean z (what such an encoder's regression falls back on). Its prediction is then
+z_t − m + z̄_train, m the session's mean z: over the whole session ("whole", as training standardizes a
+recording) or over the frames up to t ("causal", as the runtime does). This prints r2 of that
+prediction on each recording, scored as `hmdtrack eval` scores (NMSE over z's dimensions, each by its
+variance in the recording): an upper bound for any encoder of this design, however well it reads the
+images. It needs only the recordings' ground-truth z (models/README.md, session 14).
+
+  .venv/bin/python scripts/session_bound.py --train TRAIN_SYN... --recording EVAL...
+"""
+
+import argparse
+import json
+
+import hmdtrack
+import numpy as np
+
+
+def ground_truth_z(path: str) -> np.ndarray:
+    reader = hmdtrack.RecordingReader(path)
+    if not reader.has_groundtruth("z.csv"):
+        raise SystemExit(f"{path}: no groundtruth/z.csv")
+    return reader.read_groundtruth("z")[2].astype(np.float64)
+
+
+def r2(z: np.ndarray, prediction: np.ndarray) -> float:
+    """1 − NMSE, NMSE the mean over dimensions of MSE_d / Var_d(z), as hmdtrack eval scores."""
+    return float(1.0 - np.mean(((z - prediction) ** 2).mean(axis=0) / z.var(axis=0)))
+
+
+def running_mean(z: np.ndarray) -> np.ndarray:
+    """Each row's mean over the rows up to it, itself included."""
+    return np.cumsum(z, axis=0) / np.arange(1, len(z) + 1)[:, None]
+
+
+def bounds(z: np.ndarray, offset: np.ndarray, warmup: int = 0) -> dict:
+    """r2 of z − m + offset with m the whole recording's mean z and with its running mean; `warmup`:
+    the causal figure also without the first frames (what the first seconds of a session cost)."""
+    out = {"whole": r2(z, z - z.mean(axis=0) + offset), "causal": r2(z, z - running_mean(z) + offset)}
+    if 0 < warmup < len(z):
+        causal = z - running_mean(z) + offset
+        out[f"causal_after_{warmup}_frames"] = r2(z[warmup:], causal[warmup:])
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--train", nargs="+", required=True, help="training recordings with z (their mean z is the offset)")
+    ap.add_argument("--recording", nargs="+", required=True, help="recordings to bound")
+    ap.add_argument("--warmup", type=int, default=150, help="also the causal bound without this many first frames")
+    args = ap.parse_args()
+    offset = np.concatenate([ground_truth_z(p) for p in args.train]).mean(axis=0)
+    report = {p: {k: round(v, 4) for k, v in bounds(ground_truth_z(p), offset, args.warmup).items()}
+              for p in args.recording}
+    keys = next(iter(report.values())).keys()
+    report["mean"] = {k: round(float(np.mean([r[k] for r in report.values()])), 4) for k in keys}
+    print(json.dumps(report, indent=1))
+
+
+if __name__ == "__main__":
+    main()
