@@ -42,9 +42,9 @@ def running_mean(z: np.ndarray) -> np.ndarray:
 def bounds(z: np.ndarray, offset: np.ndarray, warmup: int = 0) -> dict:
     """r2 of z − m + offset with m the whole recording's mean z and with its running mean; `warmup`:
     the causal figure also without the first frames (what the first seconds of a session cost)."""
-    out = {"whole": r2(z, z - z.mean(axis=0) + offset), "causal": r2(z, z - running_mean(z) + offset)}
+    causal = z - running_mean(z) + offset
+    out = {"whole": r2(z, z - z.mean(axis=0) + offset), "causal": r2(z, causal)}
     if 0 < warmup < len(z):
-        causal = z - running_mean(z) + offset
         out[f"causal_after_{warmup}_frames"] = r2(z[warmup:], causal[warmup:])
     return out
 

@@ -642,7 +642,7 @@ def test_session_bound_is_what_a_reader_of_deviations_alone_can_reach(real_recor
     # Its own mean as the offset: the whole session's deviations give z back exactly; the causal ones do not
     # (the first frame is its own mean).
     own = bound.bounds(z, z.mean(axis=0), warmup=4)
-    assert own["whole"] == pytest.approx(1.0) and own["causal"] < 1.0
+    assert own["whole"] == pytest.approx(1.0) and own["causal"] < 1.0 and "causal_after_4_frames" in own
     # Another recording's mean: every dimension misses by the difference of the means, hand-computed.
     other = bound.ground_truth_z(str(synthetic_recording)).mean(axis=0)
     expected = 1.0 - np.mean((z.mean(axis=0) - other) ** 2 / z.var(axis=0))
