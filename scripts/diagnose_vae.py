@@ -45,7 +45,7 @@ import numpy as np
 import torch
 from hmdtrack_models.data import load_recordings, match_groundtruth
 from hmdtrack_models.encoder import ROLES
-from hmdtrack_models.evaluate import scores
+from hmdtrack_models.evaluate import running_mean, scores
 from hmdtrack_models.sim.avatar import AvatarCode
 from hmdtrack_models.sim.expression import NAMES
 from hmdtrack_models.train import _of_frames, _seen, _session_statistics, load_checkpoint
@@ -62,11 +62,6 @@ def with_constant(y: np.ndarray) -> np.ndarray:
 def centered(x: np.ndarray) -> np.ndarray:
     """x minus its mean over the frames (axis 0)."""
     return x - x.mean(axis=0)
-
-
-def running_mean(y: np.ndarray) -> np.ndarray:
-    """Row t: the mean of rows 0..t."""
-    return np.cumsum(y, axis=0) / np.arange(1, len(y) + 1)[:, None]
 
 
 def ridge(y: np.ndarray, z: np.ndarray, penalty: float) -> np.ndarray:

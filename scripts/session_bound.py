@@ -20,6 +20,7 @@ import json
 
 import hmdtrack
 import numpy as np
+from hmdtrack_models.evaluate import running_mean, scores
 
 
 def ground_truth_z(path: str) -> np.ndarray:
@@ -30,13 +31,8 @@ def ground_truth_z(path: str) -> np.ndarray:
 
 
 def r2(z: np.ndarray, prediction: np.ndarray) -> float:
-    """1 − NMSE, NMSE the mean over dimensions of MSE_d / Var_d(z), as hmdtrack eval scores."""
-    return float(1.0 - np.mean(((z - prediction) ** 2).mean(axis=0) / z.var(axis=0)))
-
-
-def running_mean(z: np.ndarray) -> np.ndarray:
-    """Each row's mean over the rows up to it, itself included."""
-    return np.cumsum(z, axis=0) / np.arange(1, len(z) + 1)[:, None]
+    """As hmdtrack eval scores (hmdtrack_models.evaluate.scores)."""
+    return scores(z, prediction)["r2"]
 
 
 def bounds(z: np.ndarray, offset: np.ndarray, warmup: int = 0) -> dict:

@@ -18,6 +18,11 @@ def scores(z_true: np.ndarray, z_pred: np.ndarray) -> dict:
             "per_dim_r2_median": float(np.median(1 - nmse_d))}
 
 
+def running_mean(x: np.ndarray) -> np.ndarray:
+    """Row t: the mean of rows 0..t (what a session's statistics are at frame t, causally)."""
+    return np.cumsum(x, axis=0) / np.arange(1, len(x) + 1)[:, None]
+
+
 def evaluate(models: list[str], recording: str, int8: bool = False) -> dict:
     """Scores of each package (and, with `int8`, of its int8 encoder where it has one: `"encoder":
     "int8"`) on a recording with groundtruth/z.csv, through the C++ Tracker."""

@@ -157,7 +157,7 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
             quantized = onnxruntime.InferenceSession(str(trial), providers=["CPUExecutionProvider"])
             got = np.concatenate([quantized.run([mu_name], batches[k])[0] for k in judge])
             errors[name] = float(np.sqrt(np.mean((got - want) ** 2) / np.mean((want - want.mean(0)) ** 2)))
-            if errors[name] == min(errors.values()):
+            if name == min(errors, key=errors.get):  # the first of equals, as `best` below names it
                 trial.replace(out)
     finally:
         pre.unlink(missing_ok=True)
