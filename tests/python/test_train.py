@@ -95,6 +95,10 @@ def test_eye_input_size_trains_exports_and_runs_the_eyes_at_their_own_size(tmp_p
     with pytest.raises(ValueError, match="--decoder-pool must be a positive divisor of the 32 and 64-pixel inputs"):
         train(config(tmp_path, real_recording, synthetic_recording, "bad", eye_input_size=64, decoder_pool=3),
               progress=False)
+    for sizes in ({"input_size": 0}, {"eye_input_size": -1}):
+        with pytest.raises(ValueError, match="--input-size must be positive and --eye-input-size positive or 0"):
+            train(config(tmp_path, real_recording, synthetic_recording, "bad", **sizes), progress=False)
+    assert not (tmp_path / "bad").exists()  # refused before anything is written
 
 
 def test_int8_export_stays_close_to_pytorch(tmp_path, real_recording, synthetic_recording):
