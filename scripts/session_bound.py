@@ -12,7 +12,12 @@ prediction on each recording, scored as `hmdtrack eval` scores (NMSE over z's di
 variance in the recording): an upper bound for any encoder of this design, however well it reads the
 images. It needs only the recordings' ground-truth z (models/README.md, session 14).
 
-  .venv/bin/python scripts/session_bound.py --train TRAIN_SYN... --recording EVAL...
+With --parameters it also prints what each facial parameter is worth to z: r2 of the simulator's
+avatar map (sim/avatar.py) of the true expression with that one parameter held at the training
+recordings' mean, the others exact — what an encoder that reads everything but that parameter can
+reach (models/README.md, session 15). It needs groundtruth/expression.csv as well.
+
+  .venv/bin/python scripts/session_bound.py --train TRAIN_SYN... --recording EVAL... [--parameters]
 """
 
 import argparse
@@ -23,11 +28,15 @@ import numpy as np
 from hmdtrack_models.evaluate import running_mean, scores
 
 
-def ground_truth_z(path: str) -> np.ndarray:
+def ground_truth(path: str, table: str) -> np.ndarray:
     reader = hmdtrack.RecordingReader(path)
-    if not reader.has_groundtruth("z.csv"):
-        raise SystemExit(f"{path}: no groundtruth/z.csv")
-    return reader.read_groundtruth("z")[2].astype(np.float64)
+    if not reader.has_groundtruth(f"{table}.csv"):
+        raise SystemExit(f"{path}: no groundtruth/{table}.csv")
+    return reader.read_groundtruth(table)[2].astype(np.float64)
+
+
+def ground_truth_z(path: str) -> np.ndarray:
+    return ground_truth(path, "z")
 
 
 def r2(z: np.ndarray, prediction: np.ndarray) -> float:
@@ -45,15 +54,38 @@ def bounds(z: np.ndarray, offset: np.ndarray, warmup: int = 0) -> dict:
     return out
 
 
+def parameter_r2(expression: np.ndarray, held: np.ndarray) -> dict:
+    """r2 of z = avatar(s) against avatar(s with one parameter at `held`'s value, the rest exact), for each
+    facial parameter: what not reading it costs z (1 − r2). expression [N, P], held [P]."""
+    from hmdtrack_models.sim.avatar import AvatarCode
+    from hmdtrack_models.sim.expression import NAMES
+
+    avatar = AvatarCode()
+    z = avatar(expression)
+    out = {}
+    for i, name in enumerate(NAMES):
+        s = expression.copy()
+        s[:, i] = held[i]
+        out[name] = r2(z, avatar(s))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--train", nargs="+", required=True, help="training recordings with z (their mean z is the offset)")
     ap.add_argument("--recording", nargs="+", required=True, help="recordings to bound")
     ap.add_argument("--warmup", type=int, default=150, help="also the causal bound without this many first frames")
+    ap.add_argument("--parameters", action="store_true",
+                    help="also r2 with each facial parameter held at the training recordings' mean")
     args = ap.parse_args()
     offset = np.concatenate([ground_truth_z(p) for p in args.train]).mean(axis=0)
     report = {p: {k: round(v, 4) for k, v in bounds(ground_truth_z(p), offset, args.warmup).items()}
               for p in args.recording}
+    if args.parameters:
+        held = np.concatenate([ground_truth(p, "expression") for p in args.train]).mean(axis=0)
+        for p in args.recording:
+            report[p].update({f"{k}_held": round(v, 4) for k, v in parameter_r2(ground_truth(p, "expression"),
+                                                                                held).items()})
     keys = next(iter(report.values())).keys()
     report["mean"] = {k: round(float(np.mean([r[k] for r in report.values()])), 4) for k in keys}
     print(json.dumps(report, indent=1))

@@ -231,13 +231,16 @@ def export_checkpoint(checkpoint: Path, out: Path, name: str, int8_calibration: 
     model, config, step = load_checkpoint(checkpoint)
     with torch.no_grad():
         A, b = (t.double().numpy() for t in model.regressor())
-    kind = "synthetic-only baseline (no real frames, no decoder)" if config.baseline else "tracking VAE (eq. 9)"
+    if config.labelled_real:
+        kind = "diagnosis: the baseline trained on real frames with their ground-truth z (not §5.1's setting)"
+    else:
+        kind = "synthetic-only baseline (no real frames, no decoder)" if config.baseline else "tracking VAE (eq. 9)"
     sizes = config.input_sizes()
     mouth, eye = sizes["mouth"][0], sizes["eye_left"][0]
     inputs = f"{mouth}x{mouth} inputs" if mouth == eye else f"{mouth}x{mouth} mouth and {eye}x{eye} eye inputs"
     desc = (f"{kind}, {step} steps, {inputs}, encoder base width "
             f"{config.base_width}, kernel {config.kernel_size}; trained on {len(config.synthetic)} synthetic and "
-            f"{0 if config.baseline else len(config.real)} real recordings")
+            f"{len(config.real) if config.labelled_real or not config.baseline else 0} real recordings")
     return write_package(out, model.encoder, A, b, name=name, trained=True, description=desc,
                          int8_calibration=int8_calibration)
 

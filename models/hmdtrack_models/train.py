@@ -68,6 +68,9 @@ class TrainConfig:
     device: str = "cpu"
     checkpoint_every: int = 200
     baseline: bool = False  # synthetic frames only, no decoder: z ≈ A mu_y (the paper's straw man)
+    # Diagnosis only: the baseline learns z from the real recordings' own ground truth instead, which §5.1's
+    # setting never has — what an encoder reads of real frames when the transfer costs nothing (README, session 15).
+    labelled_real: bool = False
     augment: bool = True
     threads: int = 0
     lambda_a: float = LAMBDA_A  # eq. 9's λ_A (λ_H = 1 as the paper's)
@@ -121,7 +124,10 @@ def _distributed(device: str) -> tuple[int, int]:
 def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> Path:
     """Trains and returns the path of the final checkpoint."""
     # A bad configuration is refused before anything is written or any process group joined.
-    if not config.synthetic:
+    if config.labelled_real and not (config.baseline and config.real and not config.synthetic):
+        raise ValueError("train: --labelled-real trains the --baseline on --real recordings alone (their z as the "
+                         "labels; no --synthetic)")
+    if not config.synthetic and not config.labelled_real:
         raise ValueError("train: give at least one --synthetic recording (z is learned from them)")
     if not config.real and not config.baseline:
         raise ValueError("train: the tracking VAE needs --real recordings too (or train the --baseline)")
@@ -178,12 +184,17 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
         torch.set_num_threads(config.threads or max(1, (os.cpu_count() or 1) // world))
     device = torch.device(config.device)
 
-    data = load_recordings([*config.synthetic, *([] if config.baseline else config.real)], config.inputs(),
-                           config.z_dim)
+    if config.labelled_real:  # the real frames take the synthetic ones' place: labelled, and the only modality
+        data = load_recordings(config.real, config.inputs(), config.z_dim)
+        data.real = np.zeros(len(data), bool)
+    else:
+        data = load_recordings([*config.synthetic, *([] if config.baseline else config.real)], config.inputs(),
+                               config.z_dim)
     syn_idx = np.nonzero(~data.real & np.isfinite(data.z).all(axis=1))[0]
     real_idx = np.nonzero(data.real)[0]
     if len(syn_idx) == 0:
-        raise ValueError("train: the synthetic recordings have no frames with ground-truth z (groundtruth/z.csv)")
+        which = "real" if config.labelled_real else "synthetic"
+        raise ValueError(f"train: the {which} recordings have no frames with ground-truth z (groundtruth/z.csv)")
 
     torch.manual_seed(config.seed)
     model = build_model(config).to(device)

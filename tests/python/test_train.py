@@ -15,6 +15,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import hmdtrack  # noqa: E402
+from hmdtrack_models.data import load_recordings  # noqa: E402
 from hmdtrack_models.evaluate import scores  # noqa: E402
 from hmdtrack_models.export import export_checkpoint  # noqa: E402
 from hmdtrack_models.train import TrainConfig, load_checkpoint, train  # noqa: E402
@@ -209,6 +210,24 @@ def test_baseline_trains_without_real_frames(tmp_path, real_recording, synthetic
             torch.testing.assert_close(buf[1], buf[0])
     with pytest.raises(ValueError, match="needs --real"):
         train(config(tmp_path, real_recording, synthetic_recording, "x", real=[]), progress=False)
+
+
+def test_labelled_real_fits_the_baseline_to_the_real_frames_own_z(tmp_path, real_recording, synthetic_recording):
+    cfg = config(tmp_path, real_recording, synthetic_recording, "labelled", synthetic=[], baseline=True,
+                 labelled_real=True, steps=2)
+    model, loaded, _ = load_checkpoint(train(cfg, progress=False))
+    assert loaded.labelled_real
+    # A's standardization of z is that of the real recording's ground truth, and its term is trained.
+    z = load_recordings([real_recording], loaded.inputs()).z
+    torch.testing.assert_close(model.z_mean, torch.from_numpy(np.nanmean(z, axis=0)), atol=1e-4, rtol=0)
+    with open(tmp_path / "labelled" / "metrics.csv") as f:
+        assert all(float(row["A"]) > 0 for row in csv.DictReader(f))
+    for wrong in ({"baseline": False}, {"synthetic": [str(synthetic_recording)]}, {"real": []}):
+        with pytest.raises(ValueError, match="--labelled-real trains the --baseline on --real recordings alone"):
+            train(config(tmp_path, real_recording, synthetic_recording, "bad", **{**cfg.__dict__, **wrong,
+                                                                                  "out": str(tmp_path / "bad")}),
+                  progress=False)
+    assert not (tmp_path / "bad").exists()
 
 
 def test_scores_against_hand_computed_values():
@@ -652,3 +671,24 @@ def test_session_bound_is_what_a_reader_of_deviations_alone_can_reach(real_recor
     expected = 1.0 - np.mean((z.mean(axis=0) - other) ** 2 / z.var(axis=0))
     assert bound.bounds(z, other)["whole"] == pytest.approx(expected, rel=1e-9) and expected < 1.0
     np.testing.assert_allclose(bound.running_mean(z)[[0, -1]], [z[0], z.mean(axis=0)], rtol=1e-12)
+
+
+def test_session_bound_prices_each_facial_parameter_by_the_avatar_map(real_recording):
+    import importlib.util
+    from pathlib import Path
+
+    from hmdtrack_models.sim.avatar import AvatarCode
+    from hmdtrack_models.sim.expression import INDEX
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / "session_bound.py"
+    spec = importlib.util.spec_from_file_location("session_bound", path)
+    bound = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bound)
+    s = bound.ground_truth(str(real_recording), "expression")
+    # The map it prices parameters by is the one the ground truth's z was made with (z.csv holds float32).
+    np.testing.assert_allclose(AvatarCode()(s), bound.ground_truth_z(str(real_recording)), atol=1e-5)
+    s[:, INDEX["tongue_out"]] = 0.25
+    held = s.mean(axis=0)
+    r2 = bound.parameter_r2(s, held)
+    assert r2["tongue_out"] == 1.0  # held where it already is: nothing lost
+    assert set(r2) == set(INDEX) and r2["jaw_open"] < 1.0 and r2["gaze_yaw"] < 1.0

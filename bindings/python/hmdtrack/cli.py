@@ -321,7 +321,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr = sub.add_parser("train", help="train the tracking VAE (eq. 9) or the synthetic-only baseline (needs PyTorch)",
                         argument_default=argparse.SUPPRESS)  # an option not given: TrainConfig's default
     tr.add_argument("--real", type=Path, nargs="+", help="real-domain recordings (no z needed)")
-    tr.add_argument("--synthetic", type=Path, nargs="+", required=True, help="synthetic recordings with z.csv")
+    tr.add_argument("--synthetic", type=Path, nargs="+", default=[],
+                    help="synthetic recordings with z.csv (required but for --labelled-real)")
     tr.add_argument("--out", type=Path, required=True, help="training folder: checkpoint.pt, metrics.csv")
     tr.add_argument("--steps", type=int)
     tr.add_argument("--batch", type=int)
@@ -389,6 +390,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "session-standardized input (needs --session-normalization); the decoder reconstructs the "
                          "input without it (0: off; models/README.md)")
     tr.add_argument("--baseline", action="store_true", help="synthetic frames only, no decoder: z from A mu_y")
+    tr.add_argument("--labelled-real", action="store_true",
+                    help="diagnosis only: train the --baseline on the --real recordings with their own z.csv, "
+                         "which §5.1 never has (what the encoder reads of real frames without the transfer)")
     tr.add_argument("--resume", action="store_true", default=False, help="continue from --out/checkpoint.pt")
     tr.add_argument("--threads", type=int, help="torch threads (0: the CPUs, shared among ranks)")
     tr.add_argument("--quiet", action="store_true", default=False)
