@@ -69,7 +69,8 @@ class TrainConfig:
     checkpoint_every: int = 200
     baseline: bool = False  # synthetic frames only, no decoder: z ≈ A mu_y (the paper's straw man)
     # Diagnosis only: the baseline learns z from the real recordings' own ground truth instead, which §5.1's
-    # setting never has — what an encoder reads of real frames when the transfer costs nothing (README, session 15).
+    # setting never has — what an encoder reads of real frames when the transfer costs nothing
+    # (models/README.md, session 15).
     labelled_real: bool = False
     augment: bool = True
     threads: int = 0

@@ -8,6 +8,7 @@ import json
 import socket
 import subprocess
 import sys
+from dataclasses import asdict
 
 import numpy as np
 import pytest
@@ -224,9 +225,7 @@ def test_labelled_real_fits_the_baseline_to_the_real_frames_own_z(tmp_path, real
         assert all(float(row["A"]) > 0 for row in csv.DictReader(f))
     for wrong in ({"baseline": False}, {"synthetic": [str(synthetic_recording)]}, {"real": []}):
         with pytest.raises(ValueError, match="--labelled-real trains the --baseline on --real recordings alone"):
-            train(config(tmp_path, real_recording, synthetic_recording, "bad", **{**cfg.__dict__, **wrong,
-                                                                                  "out": str(tmp_path / "bad")}),
-                  progress=False)
+            train(TrainConfig(**{**asdict(cfg), **wrong, "out": str(tmp_path / "bad")}), progress=False)
     assert not (tmp_path / "bad").exists()
 
 
@@ -653,14 +652,20 @@ def test_a_loss_that_turns_nan_stops_training_and_keeps_the_last_finite_checkpoi
     assert len(losses(tmp_path / "t")) == 2  # no NaN row in the metrics
 
 
-def test_session_bound_is_what_a_reader_of_deviations_alone_can_reach(real_recording, synthetic_recording):
+def session_bound():
+    """scripts/session_bound.py as a module."""
     import importlib.util
     from pathlib import Path
 
     path = Path(__file__).resolve().parents[2] / "scripts" / "session_bound.py"
     spec = importlib.util.spec_from_file_location("session_bound", path)
-    bound = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bound)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_session_bound_is_what_a_reader_of_deviations_alone_can_reach(real_recording, synthetic_recording):
+    bound = session_bound()
     z = bound.ground_truth_z(str(real_recording))
     # Its own mean as the offset: the whole session's deviations give z back exactly; the causal ones do not
     # (the first frame is its own mean).
@@ -674,16 +679,10 @@ def test_session_bound_is_what_a_reader_of_deviations_alone_can_reach(real_recor
 
 
 def test_session_bound_prices_each_facial_parameter_by_the_avatar_map(real_recording):
-    import importlib.util
-    from pathlib import Path
-
     from hmdtrack_models.sim.avatar import AvatarCode
     from hmdtrack_models.sim.expression import INDEX
 
-    path = Path(__file__).resolve().parents[2] / "scripts" / "session_bound.py"
-    spec = importlib.util.spec_from_file_location("session_bound", path)
-    bound = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bound)
+    bound = session_bound()
     s = bound.ground_truth(str(real_recording), "expression")
     # The map it prices parameters by is the one the ground truth's z was made with (z.csv holds float32).
     np.testing.assert_allclose(AvatarCode()(s), bound.ground_truth_z(str(real_recording)), atol=1e-5)
