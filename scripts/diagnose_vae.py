@@ -45,8 +45,7 @@ import numpy as np
 import torch
 from hmdtrack_models.data import load_recordings, match_groundtruth
 from hmdtrack_models.encoder import ROLES
-from hmdtrack_models.evaluate import running_mean, scores
-from hmdtrack_models.sim.avatar import AvatarCode
+from hmdtrack_models.evaluate import running_mean, scores, z_r2_one_parameter_replaced
 from hmdtrack_models.sim.expression import NAMES
 from hmdtrack_models.train import _of_frames, _seen, _session_statistics, load_checkpoint
 
@@ -186,16 +185,12 @@ def code_and_reconstruction(model, config, frames, real: bool) -> dict:
 def parameter_scores(s_true: np.ndarray, s_pred: np.ndarray) -> tuple[dict, dict]:
     """Per facial parameter: r2 of its prediction (None where it does not vary in the recording), and z's
     r2 (the avatar map's) with that parameter predicted and the others true."""
-    avatar = AvatarCode()
-    z = avatar(s_true)
     var = s_true.var(axis=0)
-    param, z_one = {}, {}
+    param = {}
     for j, name in enumerate(NAMES):
         err = ((s_pred[:, j] - s_true[:, j]) ** 2).mean()
         param[name] = round(float(1 - err / var[j]), 3) if var[j] > 1e-9 else None
-        s = s_true.copy()
-        s[:, j] = np.clip(s_pred[:, j], avatar.low[j], avatar.high[j])
-        z_one[name] = round(scores(z, avatar(s))["r2"], 3)
+    z_one = {name: round(v, 3) for name, v in z_r2_one_parameter_replaced(s_true, s_pred).items()}
     return param, z_one
 
 

@@ -25,7 +25,7 @@ import json
 
 import hmdtrack
 import numpy as np
-from hmdtrack_models.evaluate import running_mean, scores
+from hmdtrack_models.evaluate import running_mean, scores, z_r2_one_parameter_replaced
 
 
 def ground_truth(path: str, table: str) -> np.ndarray:
@@ -57,17 +57,7 @@ def bounds(z: np.ndarray, offset: np.ndarray, warmup: int = 0) -> dict:
 def parameter_r2(expression: np.ndarray, held: np.ndarray) -> dict:
     """r2 of z = avatar(s) against avatar(s with one parameter at `held`'s value, the rest exact), for each
     facial parameter: what not reading it costs z (1 − r2). expression [N, P], held [P]."""
-    from hmdtrack_models.sim.avatar import AvatarCode
-    from hmdtrack_models.sim.expression import NAMES
-
-    avatar = AvatarCode()
-    z = avatar(expression)
-    out = {}
-    for i, name in enumerate(NAMES):
-        s = expression.copy()
-        s[:, i] = held[i]
-        out[name] = r2(z, avatar(s))
-    return out
+    return z_r2_one_parameter_replaced(expression, held)
 
 
 def main() -> None:

@@ -7,6 +7,8 @@ import hmdtrack
 import numpy as np
 
 from .data import match_groundtruth
+from .sim.avatar import AvatarCode
+from .sim.expression import NAMES
 
 
 def scores(z_true: np.ndarray, z_pred: np.ndarray) -> dict:
@@ -21,6 +23,22 @@ def scores(z_true: np.ndarray, z_pred: np.ndarray) -> dict:
 def running_mean(x: np.ndarray) -> np.ndarray:
     """Row t: the mean of rows 0..t (what a session's statistics are at frame t, causally)."""
     return np.cumsum(x, axis=0) / np.arange(1, len(x) + 1)[:, None]
+
+
+def z_r2_one_parameter_replaced(expression: np.ndarray, replacement: np.ndarray) -> dict:
+    """For each facial parameter, r2 (`scores`) of the simulator's avatar map of `expression` [N, P]
+    against the same map with that one parameter's column taken from `replacement` ([N, P], or [P]: one
+    value throughout; clipped to the parameter's range) and the others exact: what z keeps when that
+    parameter alone is read as `replacement` has it."""
+    avatar = AvatarCode()
+    z = avatar(expression)
+    replacement = np.broadcast_to(replacement, expression.shape)
+    out = {}
+    for j, name in enumerate(NAMES):
+        s = expression.copy()
+        s[:, j] = np.clip(replacement[:, j], avatar.low[j], avatar.high[j])
+        out[name] = scores(z, avatar(s))["r2"]
+    return out
 
 
 def evaluate(models: list[str], recording: str, int8: bool = False) -> dict:

@@ -43,6 +43,18 @@ def config(tmp_path, real_recording, synthetic_recording, name="t", **kw):
     return TrainConfig(**args)
 
 
+def script(name: str):
+    """scripts/NAME.py as a module."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def losses(out):
     with open(out / "metrics.csv") as f:
         return [float(row["loss"]) for row in csv.DictReader(f)]
@@ -566,15 +578,7 @@ def test_augmentation_ranges_reach_what_training_sees_and_bad_ones_are_refused(t
 
 def test_diagnosis_reports_what_y_holds_and_what_the_decoder_gives_back(tmp_path, real_recording,
                                                                        synthetic_recording):
-    import importlib.util
-    from pathlib import Path
-
-    from hmdtrack_models.data import load_recordings
-
-    path = Path(__file__).resolve().parents[2] / "scripts" / "diagnose_vae.py"
-    spec = importlib.util.spec_from_file_location("diagnose_vae", path)
-    diagnose = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(diagnose)
+    diagnose = script("diagnose_vae")
     cfg = config(tmp_path, real_recording, synthetic_recording, highpass_sigma=2.0)
     model, cfg, _ = load_checkpoint(train(cfg, progress=False))
     frames = load_recordings([str(real_recording)], cfg.inputs())
@@ -652,20 +656,8 @@ def test_a_loss_that_turns_nan_stops_training_and_keeps_the_last_finite_checkpoi
     assert len(losses(tmp_path / "t")) == 2  # no NaN row in the metrics
 
 
-def session_bound():
-    """scripts/session_bound.py as a module."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[2] / "scripts" / "session_bound.py"
-    spec = importlib.util.spec_from_file_location("session_bound", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_session_bound_is_what_a_reader_of_deviations_alone_can_reach(real_recording, synthetic_recording):
-    bound = session_bound()
+    bound = script("session_bound")
     z = bound.ground_truth_z(str(real_recording))
     # Its own mean as the offset: the whole session's deviations give z back exactly; the causal ones do not
     # (the first frame is its own mean).
@@ -682,7 +674,7 @@ def test_session_bound_prices_each_facial_parameter_by_the_avatar_map(real_recor
     from hmdtrack_models.sim.avatar import AvatarCode
     from hmdtrack_models.sim.expression import INDEX
 
-    bound = session_bound()
+    bound = script("session_bound")
     s = bound.ground_truth(str(real_recording), "expression")
     # The map it prices parameters by is the one the ground truth's z was made with (z.csv holds float32).
     np.testing.assert_allclose(AvatarCode()(s), bound.ground_truth_z(str(real_recording)), atol=1e-5)
