@@ -20,6 +20,7 @@ from hmdtrack_models.data import load_recordings  # noqa: E402
 from hmdtrack_models.evaluate import scores  # noqa: E402
 from hmdtrack_models.export import export_checkpoint  # noqa: E402
 from hmdtrack_models.train import TrainConfig, load_checkpoint, train  # noqa: E402
+from repo_scripts import script  # noqa: E402
 
 
 def worst_mu_difference(package, model, frames) -> float:
@@ -41,18 +42,6 @@ def config(tmp_path, real_recording, synthetic_recording, name="t", **kw):
             "threads": 1}
     args.update(kw)
     return TrainConfig(**args)
-
-
-def script(name: str):
-    """scripts/NAME.py as a module."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[2] / "scripts" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def losses(out):
