@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 # SPDX-License-Identifier: Apache-2.0
-"""How well one facial parameter can be read from a headset frame at all, by an observer that knows
-everything else: the person, the headset's slip, the other fourteen parameters and the simulator.
+"""How well one facial parameter can be read from a real-domain headset frame at all, by an observer that
+knows everything else: the person, the headset's slip, the exposure, the other fourteen parameters and the
+simulator.
 
 For frames of a simulated session (the same identity, seed, length and rate give the same face, slip and
 expressions as `hmdtrack simulate`), each camera that sees the parameter renders templates with it moved
@@ -16,7 +17,7 @@ parameters), so what it cannot reach here no encoder can; what it reaches here s
 parameter at that resolution, and that an encoder missing it is short of learning, not of pixels
 (models/README.md, session 16). A Cramér-Rao bound is not used: the renderer samples each pixel at its
 centre and quantizes the face's geometry (sim/render.py), so frames are not differentiable in the
-parameters and finite differences disagree with this estimator by an order of magnitude.
+parameters: on single frames this estimator's spread came out between 0.06 and 4 times such a bound's.
 
   .venv/bin/python scripts/ideal_observer.py --identity 9 --seed 3000 --parameter vergence gaze_yaw \
       --pool 1 2 4 --every 30 --json
@@ -37,13 +38,15 @@ from hmdtrack_models.sim.session import EYE_SIDE, ROLES, SessionConfig
 SHOT, READ, QUANTIZATION = 0.6, 2.5, 1.0 / 12.0  # the real sensor (sim/render.py): DN² per DN, DN, DN²
 
 
-def renderers(identity: int, seed: int, size: int, domain: str) -> dict[str, CameraRenderer]:
-    """The headset's renderers as `hmdtrack simulate` builds them for this session (sim/session.py)."""
+def renderers(identity: int, seed: int, size: int) -> dict[str, CameraRenderer]:
+    """The headset's real-domain renderers as `hmdtrack simulate` builds them for this session
+    (sim/session.py). Real only: the noise model below is the real sensor's (the synthetic one also blurs
+    the image before its noise)."""
     defaults = SessionConfig(out=None)
     idt = draw_identity(identity)
     T_slip = draw_slip(np.random.default_rng([seed, 2]), defaults.slip_mm, defaults.slip_deg)
     cameras = apply_slip(headset_cameras(size, size, idt.ipd), T_slip)
-    return {role: CameraRenderer(cameras[role], idt, domain, EYE_SIDE[role]) for role in ROLES}
+    return {role: CameraRenderer(cameras[role], idt, "real", EYE_SIDE[role]) for role in ROLES}
 
 
 def block_mean(a: np.ndarray, k: int) -> np.ndarray:
@@ -124,7 +127,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=600)
     parser.add_argument("--fps", type=float, default=15.0)
     parser.add_argument("--size", type=int, default=128, help="the recording's side in pixels")
-    parser.add_argument("--domain", choices=["real", "synthetic"], default="real")
     parser.add_argument("--parameter", nargs="+", default=list(NAMES), choices=list(NAMES))
     parser.add_argument("--pool", type=int, nargs="+", default=[1, 2], help="k×k block means: input side = size / k")
     parser.add_argument("--every", type=int, default=30, help="read every N-th frame")
@@ -134,9 +136,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--every must be at least 1, and --pool leave an input of 8 pixels or more")
 
     states = sample_trajectory(args.frames, args.fps, np.random.default_rng([args.seed, 1]))
-    cams = renderers(args.identity, args.seed, args.size, args.domain)
+    cams = renderers(args.identity, args.seed, args.size)
     frames = np.arange(0, len(states), args.every)
-    result = {"identity": args.identity, "seed": args.seed, "size": args.size, "domain": args.domain,
+    result = {"identity": args.identity, "seed": args.seed, "size": args.size, "domain": "real",
               "frames_read": len(frames),
               "parameters": {n: read(cams, states, n, args.pool, frames, args.seed) for n in args.parameter}}
     if args.json:
