@@ -159,6 +159,43 @@ def test_modality_gap_with_shared_geometry():
         assert img_r[face].std() / img_r[face].mean() > 1.3 * img_s[face].std() / img_s[face].mean(), role
 
 
+def test_headset_light_lights_a_synthetic_view_as_the_real_one_is_lit():
+    """--headset-light: the same geometry and the synthetic albedo, shaded by the headset's LEDs. Its
+    light's pattern over the face is the real view's, not the rig's (the log ratio to the real image,
+    whose albedo differs by a near-constant factor, is flat), and it changes nothing but the light."""
+    idt = identity.draw_identity(1)
+    cam = cameras.headset_cameras(96, 96, idt.ipd)["mouth"]
+    s = expression.sample_trajectory(30, 90, np.random.default_rng(4))[20]
+    real = render.CameraRenderer(cam, idt, "real", None)
+    rig = render.CameraRenderer(cam, idt, "synthetic", None)
+    lit = render.CameraRenderer(cam, idt, "synthetic", None, headset_light=True)
+    (img_r, lab_r), (img_s, lab_s), (img_l, lab_l) = (r._render_linear(s) for r in (real, rig, lit))
+    np.testing.assert_array_equal(lab_l, lab_s)
+    np.testing.assert_array_equal(lab_l, lab_r)
+    skin = (lab_r == render.SKIN) & (img_r > 1) & (img_s > 1) & (img_l > 1)
+    spread = lambda a, b: np.log(a[skin] / b[skin]).std()  # noqa: E731
+    assert spread(img_l, img_r) < 0.5 * spread(img_s, img_r)
+    # The synthetic albedo is kept: lips against skin as in the rig's rendering, not as in IR.
+    lip = lab_r == render.LIP
+    ratio = lambda img: np.median(img[lip]) / np.median(img[lab_r == render.SKIN])  # noqa: E731
+    assert abs(ratio(img_l) / ratio(img_r) - 1) > 0.05
+
+
+def test_headset_light_changes_only_the_cameras_named(tmp_path):
+    plain = simulate(small(tmp_path, "plain", domain="synthetic", frames=3))
+    lit = simulate(small(tmp_path, "lit", domain="synthetic", frames=3, headset_light=("mouth",)))
+    for c, role in enumerate(ROLES):
+        same = filecmp.dircmp(plain / "mav0" / f"cam{c}" / "data", lit / "mav0" / f"cam{c}" / "data")
+        assert (not same.diff_files) == (role != "mouth"), role
+    assert hmdtrack.RecordingReader(str(lit)).info.metadata["headset_light"] == "mouth"
+    assert "headset_light" not in hmdtrack.RecordingReader(str(plain)).info.metadata
+    for bad, message in (({"domain": "real"}, "is for the synthetic domain"), ({"headset_light": ("nose",)},
+                                                                               "unknown cameras")):
+        config = small(tmp_path, "bad", **{"domain": "synthetic", "headset_light": ("mouth",), **bad})
+        with pytest.raises(ValueError, match=message):
+            config.validate()
+
+
 def test_glints_only_in_the_real_domain():
     idt = identity.draw_identity(0)
     cam = cameras.headset_cameras(200, 200, idt.ipd)["eye_left"]
@@ -223,6 +260,8 @@ def test_cli_and_bad_arguments(tmp_path):
     assert "--frames must be at least 1" in run("--out", str(tmp_path / "z"), "--frames", "0").stderr
     p = run("--out", str(tmp_path / "w"), "--calibration-board")
     assert p.returncode == 2 and "needs capture-rig cameras" in p.stderr
+    p = run("--out", str(tmp_path / "v"), "--headset-light", "mouth")  # the real domain
+    assert p.returncode == 2 and "--headset-light is for the synthetic domain" in p.stderr
     p = run("--out", str(tmp_path / "x"), "--frames", "2", "--quiet")  # exists already
     assert p.returncode == 1 and "already holds a recording" in p.stderr
 

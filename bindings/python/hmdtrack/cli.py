@@ -247,6 +247,7 @@ def _simulate(args: argparse.Namespace) -> int:
     config = SessionConfig(out=args.out, domain=args.domain, frames=args.frames, seed=args.seed,
                            identity=args.identity, slip_mm=args.slip_mm, slip_deg=args.slip_deg,
                            drop_rate=args.drop_rate, fps=args.fps, width=width, height=height, clean=args.clean,
+                           headset_light=tuple(args.headset_light),
                            workers=args.workers, progress=not args.quiet, rig=args.rig,
                            calibration_board=args.calibration_board, rig_width=rig_width, rig_height=rig_height)
     try:
@@ -308,6 +309,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--fps", type=float, default=90.0)
     sim.add_argument("--size", default="400x400", help="camera resolution WIDTHxHEIGHT")
     sim.add_argument("--clean", action="store_true", help="no capture artifacts (jitter, offset, drops, flicker)")
+    sim.add_argument("--headset-light", nargs="+", default=[], metavar="CAMERA",
+                     help="synthetic: these headset cameras (mouth, eye_left, eye_right) see the face lit by the "
+                          "headset's LEDs instead of the rig's lights (docs/simulator.md)")
     sim.add_argument("--rig", type=int, nargs="?", const=8, default=0, metavar="N",
                      help="also record N capture-rig cameras (8 if N is left out, up to 40) around the head")
     sim.add_argument("--rig-size", default="1280x960", help="rig camera resolution WIDTHxHEIGHT")

@@ -183,12 +183,16 @@ class CameraRenderer:
     is computed once; a frame costs a height-field march and the shading."""
 
     def __init__(self, camera: Camera, identity: Identity, domain: str, eye_side: float | tuple | None,
-                 grid_cells: int = 320):
+                 grid_cells: int = 320, headset_light: bool | None = None):
         """`eye_side`: the eye this camera sees (+1 the left one at +x, -1 the right), a tuple of both for
-        a camera that sees the whole face, or None."""
+        a camera that sees the whole face, or None. `headset_light`: the face lit by the headset's LEDs
+        (the real domain's light) rather than the rig's; None: as the domain is lit. A synthetic view lit so
+        keeps the synthetic albedo, sensor and exposure: what shading the capture's geometry and albedo
+        with a model of the headset's LEDs gives (models/README.md, session 16)."""
         if domain not in ("real", "synthetic"):
             raise ValueError(f"domain must be 'real' or 'synthetic', got {domain!r}")
         self.camera, self.idt, self.domain = camera, identity, domain
+        self.headset_light = domain == "real" if headset_light is None else bool(headset_light)
         self.eye_sides = () if eye_side is None else tuple(eye_side) if isinstance(eye_side, tuple) else (eye_side,)
         origin, d = camera.rays()
         self.o = origin
@@ -467,7 +471,7 @@ class CameraRenderer:
 
     def _shade(self, p, n, labels, tex, cornea_n):
         albedo = self._albedo(labels, tex)
-        if self.domain == "real":
+        if self.headset_light:
             E = np.zeros(labels.shape, np.float32)
             spec = np.zeros(labels.shape, np.float32)
             cap = None if cornea_n is None else np.nonzero((cornea_n[2] != 0) | (cornea_n[0] != 0))

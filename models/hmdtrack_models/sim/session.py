@@ -39,6 +39,7 @@ class SessionConfig:
     width: int = 400
     height: int = 400
     clean: bool = False
+    headset_light: tuple[str, ...] = ()  # synthetic: these headset cameras lit by the headset's LEDs
     workers: int = 0                  # 0: one per CPU
     progress: bool = True
     rig: int = 0                      # capture-rig cameras recorded beside the headset
@@ -71,6 +72,11 @@ class SessionConfig:
             raise ValueError("--rig must be within 0..40 cameras")
         if self.calibration_board and self.rig < 1:
             raise ValueError("--calibration-board needs capture-rig cameras (--rig N)")
+        unknown = sorted(set(self.headset_light) - set(ROLES))
+        if unknown:
+            raise ValueError(f"--headset-light: unknown cameras {unknown}, expected some of {list(ROLES)}")
+        if self.headset_light and self.domain != "synthetic":
+            raise ValueError("--headset-light is for the synthetic domain (the real one is lit by the headset)")
 
     @property
     def artifacts(self) -> bool:
@@ -111,7 +117,8 @@ def _init_worker(config: SessionConfig, cameras: dict, rig: dict, T_rig_head: np
         renderers += [BoardRenderer(cameras[r], config.board, ir=True) for r in ROLES]
         renderers += [BoardRenderer(c, config.board, ir=False) for c in rig.values()]
     else:
-        renderers += [CameraRenderer(cameras[r], idt, config.domain, EYE_SIDE[r]) for r in ROLES]
+        renderers += [CameraRenderer(cameras[r], idt, config.domain, EYE_SIDE[r],
+                                     headset_light=True if r in config.headset_light else None) for r in ROLES]
         # The rig sees the face in visible light from where the (still) head puts it: its cameras
         # in the head frame are T_head_rig · T_rig_cam.
         T_head_rig = np.linalg.inv(T_rig_head[0])
@@ -184,6 +191,8 @@ def simulate(config: SessionConfig) -> Path:
         "slip_translation_mm": f"{slip_mm:.6f}", "slip_rotation_deg": f"{slip_deg:.6f}",
         **idt.as_metadata(),
     }
+    if config.headset_light:
+        metadata["headset_light"] = ",".join(r for r in ROLES if r in config.headset_light)
     if config.rig:
         metadata["rig_cameras"] = str(config.rig)
         metadata["session"] = "calibration" if config.calibration_board else "face"
