@@ -29,24 +29,27 @@ import argparse
 import json
 
 import numpy as np
-from hmdtrack_models.sim.cameras import apply_slip, draw_slip, headset_cameras
-from hmdtrack_models.sim.expression import INDEX, NAMES, PARAMETERS, sample_trajectory
+from hmdtrack_models.sim.cameras import apply_slip, headset_cameras
+from hmdtrack_models.sim.expression import INDEX, NAMES, PARAMETERS
 from hmdtrack_models.sim.identity import draw_identity
 from hmdtrack_models.sim.render import CameraRenderer
-from hmdtrack_models.sim.session import EYE_SIDE, ROLES, SessionConfig
+from hmdtrack_models.sim.session import ROLES, SessionConfig, headset_renderers, session_slip, session_states
 
 SHOT, READ, QUANTIZATION = 0.6, 2.5, 1.0 / 12.0  # the real sensor (sim/render.py): DN² per DN, DN, DN²
 
 
-def renderers(identity: int, seed: int, size: int) -> dict[str, CameraRenderer]:
-    """The headset's real-domain renderers as `hmdtrack simulate` builds them for this session
-    (sim/session.py). Real only: the noise model below is the real sensor's (the synthetic one also blurs
-    the image before its noise)."""
-    defaults = SessionConfig(out=None)
-    idt = draw_identity(identity)
-    T_slip = draw_slip(np.random.default_rng([seed, 2]), defaults.slip_mm, defaults.slip_deg)
-    cameras = apply_slip(headset_cameras(size, size, idt.ipd), T_slip)
-    return {role: CameraRenderer(cameras[role], idt, "real", EYE_SIDE[role]) for role in ROLES}
+def session(identity: int, seed: int, frames: int, fps: float, size: int) -> SessionConfig:
+    """The real-domain session `hmdtrack simulate` records for these arguments. Real only: the noise model
+    above is the real sensor's (the synthetic one also blurs the image before its noise)."""
+    return SessionConfig(out=None, domain="real", identity=identity, seed=seed, frames=frames, fps=fps,
+                         width=size, height=size)
+
+
+def renderers(config: SessionConfig) -> dict[str, CameraRenderer]:
+    """The session's headset renderers, slip included, as `hmdtrack simulate` builds them."""
+    idt = draw_identity(config.identity)
+    cameras = apply_slip(headset_cameras(config.width, config.height, idt.ipd), session_slip(config))
+    return dict(zip(ROLES, headset_renderers(config, cameras, idt)))
 
 
 def block_mean(a: np.ndarray, k: int) -> np.ndarray:
@@ -103,20 +106,20 @@ def read(renderers: dict, states: np.ndarray, name: str, pools: list[int], frame
         return {"moving": False}
     cams = list(renderers.values())
     out = {"moving": True, "std_in_recording": round(spread, 5)}
+    step = 6 * spread / (grid_points - 1)
     for pool in pools:
         errors = []
         for t in frames:
             # A grid of ±3 standard deviations of the recording about the truth, moved by a random part of
             # a step so that the truth is no grid point, inside the parameter's range.
             rng = np.random.default_rng([seed, 11, int(t), pool])
-            step = 6 * spread / (grid_points - 1)
             centre = states[t, k] + rng.uniform(-0.5, 0.5) * step
             grid = np.unique(np.clip(centre + 3 * spread * np.linspace(-1, 1, grid_points), low, high))
             errors.append(estimate(cams, states[t], k, grid, pool, rng, float(states[:, k].mean())) - states[t, k])
         rms = float(np.sqrt(np.mean(np.square(errors))))
         side = renderers[ROLES[0]].camera.width // pool
         out[f"{side}px"] = {"rms_error": round(rms, 5), "r2": round(1.0 - rms ** 2 / spread ** 2, 4),
-                            "grid_step": round(6 * spread / (grid_points - 1), 5)}
+                            "grid_step": round(step, 5)}
     return out
 
 
@@ -135,8 +138,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.every < 1 or any(k < 1 or args.size // k < 8 for k in args.pool):
         parser.error("--every must be at least 1, and --pool leave an input of 8 pixels or more")
 
-    states = sample_trajectory(args.frames, args.fps, np.random.default_rng([args.seed, 1]))
-    cams = renderers(args.identity, args.seed, args.size)
+    config = session(args.identity, args.seed, args.frames, args.fps, args.size)
+    states = session_states(config)
+    cams = renderers(config)
     frames = np.arange(0, len(states), args.every)
     result = {"identity": args.identity, "seed": args.seed, "size": args.size, "domain": "real",
               "frames_read": len(frames),

@@ -19,8 +19,8 @@ def test_its_renderers_and_noise_are_those_of_the_recording(tmp_path):
     config = SessionConfig(out=tmp_path / "r", frames=3, fps=15, seed=41, identity=7, width=SIZE, height=SIZE,
                            clean=True, workers=1, progress=False)
     reader = hmdtrack.RecordingReader(str(simulate(config)))
-    states = sample_trajectory(3, 15, np.random.default_rng([41, 1]))
-    cams = observer.renderers(7, 41, SIZE)
+    cams = observer.renderers(observer.session(7, 41, 3, 15, SIZE))
+    states = sample_trajectory(3, 15, np.random.default_rng([41, 1]))  # as sim/session.py draws them
     for c, role in enumerate(ROLES):
         clean = cams[role]._render_linear(states[2])[0]
         frame = cams[role]._sensor(clean, np.random.default_rng([41, 7, 2, c]), 1.0)
@@ -30,7 +30,7 @@ def test_its_renderers_and_noise_are_those_of_the_recording(tmp_path):
 
 def test_a_noise_free_frame_is_read_to_within_half_a_grid_step():
     # 64 pixels: at 32 the point-sampled pupil moves by whole pixels, and the cost is flat over a step.
-    cams = list(observer.renderers(9, 3000, 64).values())
+    cams = list(observer.renderers(observer.session(9, 3000, 600, 15, 64)).values())
     s = np.zeros(len(NAMES))
     s[INDEX["gaze_yaw"]], s[INDEX["vergence"]] = 0.3, 0.3
     grid = 0.3 + 0.0137 + 0.02 * np.arange(-20, 21)  # the truth between two grid points
@@ -43,7 +43,7 @@ def test_a_noise_free_frame_is_read_to_within_half_a_grid_step():
 
 
 def test_what_no_camera_sees_gets_the_fallback_and_a_still_parameter_is_not_read():
-    cams = observer.renderers(9, 3000, SIZE)
+    cams = observer.renderers(observer.session(9, 3000, 600, 15, SIZE))
     closed = np.zeros(len(NAMES))
     grid = np.linspace(0.0, 0.5, 11)
     rng = np.random.default_rng(0)

@@ -117,8 +117,7 @@ def _init_worker(config: SessionConfig, cameras: dict, rig: dict, T_rig_head: np
         renderers += [BoardRenderer(cameras[r], config.board, ir=True) for r in ROLES]
         renderers += [BoardRenderer(c, config.board, ir=False) for c in rig.values()]
     else:
-        renderers += [CameraRenderer(cameras[r], idt, config.domain, EYE_SIDE[r],
-                                     headset_light=True if r in config.headset_light else None) for r in ROLES]
+        renderers += headset_renderers(config, cameras, idt)
         # The rig sees the face in visible light from where the (still) head puts it: its cameras
         # in the head frame are T_head_rig · T_rig_cam.
         T_head_rig = np.linalg.inv(T_rig_head[0])
@@ -147,15 +146,31 @@ def _render_frame(job):
     return i, out
 
 
+def session_states(config: SessionConfig) -> np.ndarray:
+    """The session's expression state per frame [frames, 15]: its own stream of the seed."""
+    return sample_trajectory(config.frames, config.fps, np.random.default_rng([config.seed, 1]))
+
+
+def session_slip(config: SessionConfig) -> np.ndarray:
+    """The session's headset slip T_head_headset: its own stream of the seed."""
+    return draw_slip(np.random.default_rng([config.seed, 2]), config.slip_mm, config.slip_deg)
+
+
+def headset_renderers(config: SessionConfig, cameras: dict, idt) -> list[CameraRenderer]:
+    """The headset cameras' face renderers, in recording order."""
+    return [CameraRenderer(cameras[r], idt, config.domain, EYE_SIDE[r],
+                           headset_light=True if r in config.headset_light else None) for r in ROLES]
+
+
 def simulate(config: SessionConfig) -> Path:
     """Writes one session; returns its folder. The same config gives bit-identical files."""
     config.validate()
     _keep_large_allocations()
     idt = draw_identity(config.identity)
     n, fps = config.frames, config.fps
-    states = sample_trajectory(n, fps, np.random.default_rng([config.seed, 1]))
+    states = session_states(config)
     z = AvatarCode()(states)
-    T_slip = draw_slip(np.random.default_rng([config.seed, 2]), config.slip_mm, config.slip_deg)
+    T_slip = session_slip(config)
     nominal = headset_cameras(config.width, config.height, idt.ipd)
     cameras = apply_slip(nominal, T_slip)
     rig = rig_cameras(config.rig, config.rig_width, config.rig_height) if config.rig else {}
