@@ -7,11 +7,12 @@
 # Training data (no evaluation may reuse these seeds or identities): identities 10-49, one synthetic
 # and one real recording each, 200 frames at 10 Hz (20 s of expressions; slip drawn from the seed):
 # synthetic seeds 1110-1149, real seeds 2110-2149; and identities 50-169 the same way with 100 frames
-# at 5 Hz (20 s each): synthetic seeds 1150-1269, real seeds 2150-2269. The synthetic recordings' mouth
-# camera is lit by the headset's LEDs (`--headset-light mouth`): the headset's light at the mouth is
-# where a synthetic-trained encoder lost most of real frames (models/README.md, session 16). Many people for a short while
-# each: with six people the encoder learnt those six faces and missed a seventh, and 160 sessions read
-# an unseen person's real frames better than 40 (models/README.md, session 12). Evaluation: identity 9,
+# at 5 Hz (20 s each): synthetic seeds 1150-1269, real seeds 2150-2269. The synthetic recordings' three
+# headset cameras are lit by the headset's LEDs (`--headset-light mouth eye_left eye_right`): the
+# headset's light is where a synthetic-trained encoder lost most of real frames, at the mouth above all
+# (models/README.md, sessions 16 and 17). Many people for a short while each: with six people the
+# encoder learnt those six faces and missed a seventh, and 160 sessions read an unseen person's real
+# frames better than 40 (models/README.md, session 12). Evaluation: identity 9,
 # seed 3000 (the issue's recording), and identities 5-8, seeds 3005-3008 — one person decides little
 # (models/README.md, session 6) — 600 real frames at 15 Hz each.
 set -eu
@@ -26,11 +27,11 @@ mkdir -p "$OUT/data"
 start=$(date +%s)
 {
   for k in $(seq 10 49); do
-    echo "$OUT/data/syn-lit$k --domain synthetic --headset-light mouth --seed $((1100 + k)) --identity $k --frames 200 --fps 10"
+    echo "$OUT/data/syn-hl$k --domain synthetic --headset-light mouth eye_left eye_right --seed $((1100 + k)) --identity $k --frames 200 --fps 10"
     echo "$OUT/data/real$k --domain real --seed $((2100 + k)) --identity $k --frames 200 --fps 10"
   done
   for k in $(seq 50 169); do
-    echo "$OUT/data/syn-lit$k --domain synthetic --headset-light mouth --seed $((1100 + k)) --identity $k --frames 100 --fps 5"
+    echo "$OUT/data/syn-hl$k --domain synthetic --headset-light mouth eye_left eye_right --seed $((1100 + k)) --identity $k --frames 100 --fps 5"
     echo "$OUT/data/real$k --domain real --seed $((2100 + k)) --identity $k --frames 100 --fps 5"
   done
   echo "$OUT/data/eval-real --domain real --seed 3000 --identity 9 --frames 600 --fps 15"
@@ -43,7 +44,7 @@ start=$(date +%s)
 done | xargs -r -P "$JOBS" -L 1 sh -c 'rm -rf "$0.tmp" && '"$HM"' simulate --out "$0.tmp" "$@" --size 128x128 \
   --workers 1 --quiet >/dev/null && mv "$0.tmp" "$0"'
 echo "data: $(( $(date +%s) - start )) s" >&2
-SYN=$(for k in $(seq 10 169); do printf '%s ' "$OUT/data/syn-lit$k"; done)
+SYN=$(for k in $(seq 10 169); do printf '%s ' "$OUT/data/syn-hl$k"; done)
 REAL=$(for k in $(seq 10 169); do printf '%s ' "$OUT/data/real$k"; done)
 # Both standardize each image with its session's statistics and train through white noise on the
 # standardized inputs (models/README.md, session 11).

@@ -40,6 +40,7 @@ def test_run_says_when_the_model_is_untrained(tmp_path, real_recording):
     model = tmp_path / "untrained"
     made = hmdtrack_cli("export", "--init-seed", "0", "--out", str(model))
     assert made.returncode == 0, made.stderr
+    assert made.stdout == "" and f"wrote {model}" in made.stderr  # a script's stdout stays its data
     p = hmdtrack_cli("run", "--recording", str(real_recording), "--model", str(model), "--quiet")
     assert p.returncode == 0, p.stderr
     assert "untrained model (random weights)" in p.stderr
