@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import hmdtrack
 import numpy as np
-from hmdtrack_models.sim.expression import INDEX, NAMES, sample_trajectory
-from hmdtrack_models.sim.session import ROLES, SessionConfig, simulate
+from hmdtrack_models.sim.expression import INDEX, NAMES
+from hmdtrack_models.sim.session import ROLES, SessionConfig, session_states, simulate
 from repo_scripts import script
 
 observer = script("ideal_observer")
@@ -19,8 +19,8 @@ def test_its_renderers_and_noise_are_those_of_the_recording(tmp_path):
     config = SessionConfig(out=tmp_path / "r", frames=3, fps=15, seed=41, identity=7, width=SIZE, height=SIZE,
                            clean=True, workers=1, progress=False)
     reader = hmdtrack.RecordingReader(str(simulate(config)))
-    cams = observer.renderers(observer.session(7, 41, 3, 15, SIZE))
-    states = sample_trajectory(3, 15, np.random.default_rng([41, 1]))  # as sim/session.py draws them
+    session = observer.session(7, 41, 3, 15, SIZE)
+    cams, states = observer.renderers(session), session_states(session)  # what the observer's main reads
     for c, role in enumerate(ROLES):
         clean = cams[role]._render_linear(states[2])[0]
         frame = cams[role]._sensor(clean, np.random.default_rng([41, 7, 2, c]), 1.0)
