@@ -89,7 +89,8 @@ class TrainConfig:
     augment_scale: float = AUGMENT_SCALE  # augmentation: scale in 1 ± this
     augment_rotation: float = AUGMENT_ROTATION_DEG  # augmentation: rotation in ± this many degrees
     session_normalization: bool = False  # HeadsetEncoder's: each recording standardized with its own statistics
-    augment_input_noise: float = 0.0  # augmentation: white noise, std ~ U(0, this), on each session-standardized input
+    augment_input_noise: float = 0.0  # augmentation: white noise, std ~ U(min, this), on each standardized input
+    augment_input_noise_min: float = 0.0  # the least standard deviation of that noise
 
     def input_sizes(self) -> dict[str, tuple[int, int]]:
         """(height, width) of each role's encoder input: square, the eyes' `eye_input_size` where set."""
@@ -174,6 +175,9 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     if config.augment_input_noise > 0 and not config.session_normalization:
         raise ValueError("train: --augment-input-noise needs --session-normalization (the noise is in the units of "
                          "the session-standardized input)")
+    if not 0 <= config.augment_input_noise_min <= config.augment_input_noise:
+        raise ValueError(f"train: --augment-input-noise-min must be from 0 to --augment-input-noise "
+                         f"({config.augment_input_noise:g}), got {config.augment_input_noise_min:g}")
     if config.lr_schedule not in LR_SCHEDULES:
         raise ValueError(f"train: --lr-schedule must be one of {', '.join(LR_SCHEDULES)}, got {config.lr_schedule!r}")
     rank, world = _distributed(config.device)
@@ -432,7 +436,8 @@ def _seen(encoder: HeadsetEncoder, H: dict, g: torch.Generator, config: TrainCon
         targets = {r: gaussian_blur(x, config.decoder_blur) for r, x in (targets or inputs).items()}
     if config.augment and config.augment_input_noise > 0:
         targets = inputs if targets is None else targets
-        inputs = {r: input_noise(x, config.augment_input_noise, g) for r, x in inputs.items()}
+        inputs = {r: input_noise(x, config.augment_input_noise, g, config.augment_input_noise_min)
+                  for r, x in inputs.items()}
     return inputs, targets
 
 

@@ -280,12 +280,12 @@ def illumination(x: torch.Tensor, max_log: float, generator: torch.Generator, *,
     return (torch.clamp(p * torch.exp(field), 0.0, 1.0) - mean) / std
 
 
-def input_noise(x: torch.Tensor, max_std: float, generator: torch.Generator) -> torch.Tensor:
+def input_noise(x: torch.Tensor, max_std: float, generator: torch.Generator, min_std: float = 0.0) -> torch.Tensor:
     """x [N, C, H, W] (standardized encoder inputs) plus white Gaussian noise of standard deviation k ~
-    U(0, max_std) per image. The headset camera's noise is white and new in every frame, and the log
+    U(min_std, max_std) per image. The headset camera's noise is white and new in every frame, and the log
     high-pass raises it wherever a real frame is dark: standardized, a real image carries it everywhere,
     a render none. Trained so, the encoder reads the face through it (models/README.md, session 11)."""
-    k = max_std * torch.rand(x.shape[0], 1, 1, 1, generator=generator).to(x)
+    k = min_std + (max_std - min_std) * torch.rand(x.shape[0], 1, 1, 1, generator=generator).to(x)
     return x + k * torch.randn(x.shape, generator=generator).to(x)
 
 

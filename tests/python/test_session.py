@@ -111,6 +111,11 @@ def test_input_noise_is_white_with_a_uniform_level_per_image():
     std = (noisy - x).flatten(1).std(dim=1)  # per image k ~ U(0, 2): its quantiles are the uniform's
     np.testing.assert_allclose(np.quantile(std.numpy(), [0.1, 0.5, 0.9]), [0.2, 1.0, 1.8], atol=0.08)
     assert float(std.max()) < 2.05
+    std = (input_noise(x, 2.0, torch.Generator().manual_seed(1), min_std=1.5) - x).flatten(1).std(dim=1)
+    np.testing.assert_allclose(np.quantile(std.numpy(), [0.1, 0.5, 0.9]), [1.55, 1.75, 1.95], atol=0.03)
+    assert float(std.min()) > 1.4
+    fixed = (input_noise(x, 0.5, torch.Generator().manual_seed(1), min_std=0.5) - x).flatten(1).std(dim=1)
+    np.testing.assert_allclose(fixed.numpy(), 0.5, rtol=0.05)  # every image as noisy (4,096 draws: 1.1 % each)
 
 
 def test_noise_augmentation_leaves_the_decoder_the_clean_input(tmp_path, real_recording, synthetic_recording):
@@ -132,6 +137,8 @@ def test_noise_augmentation_leaves_the_decoder_the_clean_input(tmp_path, real_re
     # The noise is in the session-standardized input's units: refused without them.
     with pytest.raises(ValueError, match="needs --session-normalization"):
         train(replace(cfg, session_normalization=False, out=str(tmp_path / "plain")), progress=False)
+    with pytest.raises(ValueError, match="--augment-input-noise-min must be from 0 to --augment-input-noise"):
+        train(replace(cfg, augment_input_noise_min=1.5, out=str(tmp_path / "above")), progress=False)
 
 
 def test_augmentation_of_a_session_standardized_image_without_high_pass(tmp_path, real_recording,

@@ -255,7 +255,10 @@ def test_cli_and_bad_arguments(tmp_path):
                                     text=True, timeout=300)
     p = run("--out", str(tmp_path / "x"), "--frames", "3", "--size", "32x24", "--quiet")
     assert p.returncode == 0, p.stderr
+    assert p.stderr == "" and p.stdout == ""  # --quiet: nothing but errors (a script's logs stay its own)
     assert hmdtrack.RecordingReader(str(tmp_path / "x")).cameras[0].width == 32
+    p = run("--out", str(tmp_path / "u"), "--frames", "1", "--size", "32x24")
+    assert p.returncode == 0 and p.stderr.endswith(f"wrote {tmp_path / 'u'}\n"), p.stderr
     assert run("--out", str(tmp_path / "y"), "--size", "big").returncode == 2
     assert "--frames must be at least 1" in run("--out", str(tmp_path / "z"), "--frames", "0").stderr
     p = run("--out", str(tmp_path / "w"), "--calibration-board")

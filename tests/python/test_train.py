@@ -491,6 +491,7 @@ def test_decoder_start_and_pool_reach_the_trained_decoder_and_bad_ones_are_refus
     p = subprocess.run([*cmd, "--out", str(tmp_path / "ok"), "--decoder-pool", "2", "--decoder-start", "4"],
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
+    assert p.stderr == ""  # --quiet: no progress bar and no closing line
     model, cfg, _ = load_checkpoint(tmp_path / "ok" / "checkpoint.pt")
     assert (cfg.decoder_pool, cfg.decoder_start, model.target_pool) == (2, 4, 2)
     branch = model.decoder.branches["mouth"]

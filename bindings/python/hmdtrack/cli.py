@@ -165,7 +165,8 @@ def _train(args: argparse.Namespace) -> int:
         message = str(e) if str(e).startswith("train: ") else f"train: {e}"  # training's own say "train: "
         print(f"hmdtrack {message}", file=sys.stderr)
         return 1 if isinstance(e, training.DivergedError) else 2
-    print(f"wrote {path}", file=sys.stderr)
+    if not args.quiet:
+        print(f"wrote {path}", file=sys.stderr)
     return 0
 
 
@@ -256,7 +257,8 @@ def _simulate(args: argparse.Namespace) -> int:
         print(f"hmdtrack simulate: {e}", file=sys.stderr)
         return 2
     simulate(config)
-    print(f"wrote {args.out}", file=sys.stderr)
+    if not args.quiet:
+        print(f"wrote {args.out}", file=sys.stderr)
     return 0
 
 
@@ -319,7 +321,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="a calibration session: a ChArUco board moving through the face region, seen by the "
                           "headset and the rig at once, the head moving in the rig (needs --rig)")
     sim.add_argument("--workers", type=int, default=0, help="render processes (0: one per CPU)")
-    sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    sim.add_argument("--quiet", action="store_true", help="no progress bar, and nothing on stderr but errors")
     sim.set_defaults(func=_simulate)
 
     tr = sub.add_parser("train", help="train the tracking VAE (eq. 9) or the synthetic-only baseline (needs PyTorch)",
@@ -393,13 +395,17 @@ def build_parser() -> argparse.ArgumentParser:
                     help="augmentation: add white noise of standard deviation drawn from [0, K] to each "
                          "session-standardized input (needs --session-normalization); the decoder reconstructs the "
                          "input without it (0: off; models/README.md)")
+    tr.add_argument("--augment-input-noise-min", type=float, metavar="K0",
+                    help="draw that noise's standard deviation from [K0, K] instead (K0 = K: every input as noisy; "
+                         "models/README.md)")
     tr.add_argument("--baseline", action="store_true", help="synthetic frames only, no decoder: z from A mu_y")
     tr.add_argument("--labelled-real", action="store_true",
                     help="diagnosis only: train the --baseline on the --real recordings with their own z.csv, "
                          "which §5.1 never has (what the encoder reads of real frames without the transfer)")
     tr.add_argument("--resume", action="store_true", default=False, help="continue from --out/checkpoint.pt")
     tr.add_argument("--threads", type=int, help="torch threads (0: the CPUs, shared among ranks)")
-    tr.add_argument("--quiet", action="store_true", default=False)
+    tr.add_argument("--quiet", action="store_true", default=False,
+                    help="no progress bar, and nothing on stderr but errors")
     tr.set_defaults(func=_train)
 
     ev = sub.add_parser("eval", help="z of model packages against ground truth, through the C++ runtime")
