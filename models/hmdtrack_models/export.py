@@ -165,7 +165,9 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
     best = min(errors, key=errors.get)
     return {"format": "QDQ", "weights": "int8, per channel", "activations": f"uint8, per tensor, {best}",
             "float": "the fixed input transform (log high-pass, standardization by modality or session)",
-            "calibration_recording": str(calibration_recording), "calibration_frames": len(fit),
+            # The recording's folder name and headset, not the path on the exporting machine.
+            "calibration_recording": Path(calibration_recording).name, "calibration_headset": reader.info.headset_id,
+            "calibration_frames": len(fit),
             "judged_on_frames": len(judge),
             "relative_rms_error_of_mu_y": {name: round(e, 5) for name, e in errors.items()}}
 

@@ -116,6 +116,9 @@ def test_int8_export_stays_close_to_pytorch(tmp_path, real_recording, synthetic_
     assert set(errors) == {"min-max", "99.999th percentile", "99.99th percentile"}
     assert made["activations"] == f"uint8, per tensor, {min(errors, key=errors.get)}"
     assert made["calibration_frames"] + made["judged_on_frames"] == 52  # the fixture's headset frames
+    # The recording by its name and headset, not a path on the exporting machine.
+    assert (made["calibration_recording"], made["calibration_headset"]) == (
+        real_recording.name, hmdtrack.RecordingReader(str(real_recording)).info.headset_id)
     # And the file kept is the one so judged: its error on the judging frames (every other one, from the
     # second) against the float encoder is the smallest recorded.
     import onnxruntime
