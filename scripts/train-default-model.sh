@@ -49,18 +49,23 @@ REAL=$(for k in $(seq 10 169); do printf '%s ' "$OUT/data/real$k"; done)
 # Both standardize each image with its session's statistics and train through white noise on the
 # standardized inputs (models/README.md, session 11).
 SESSION="--session-normalization --augment-input-noise 1 --lr-schedule cosine"
+# Narrow geometric augmentation (shift 2 % of the side, scale 3 %, 2°): with the synthetic cameras lit as the
+# real ones, what reads the synthetic frames better now reads the real ones better too (models/README.md,
+# session 18).
+GEOMETRY="--augment-shift 0.02 --augment-scale 0.03 --augment-rotation 2"
 # The two side by side, one torch thread each: this network's small convolutions run slower on two
 # threads than on one (the VAE's step: 0.38 s on two, 0.14 on one; docs/performance.md, session 11).
 # The VAE's batch: 32 synthetic frames, as many as the baseline's, and 16 real ones (models/README.md, session 13).
 # shellcheck disable=SC2086
 $HM train --real $REAL --synthetic $SYN --out "$OUT/vae" --steps "$STEPS" --batch 48 --real-batch 16 --lr 1e-3 \
-  --seed 0 --base-width "$WIDTH" --decoder-width 64 --lambda-a 20 --highpass-sigma 4 $SESSION --checkpoint-every 500 \
-  --resume --threads 1 --quiet &
+  --seed 0 --base-width "$WIDTH" --decoder-width 64 --lambda-a 20 --highpass-sigma 4 $SESSION $GEOMETRY \
+  --checkpoint-every 500 --resume --threads 1 --quiet &
 vae=$!
 trap 'kill "$vae" 2>/dev/null' EXIT  # the VAE's training does not outlive a failed baseline
 # shellcheck disable=SC2086
 $HM train --baseline --synthetic $SYN --out "$OUT/baseline" --steps "$BASELINE_STEPS" --batch 32 --lr 1e-3 \
-  --seed 0 --base-width "$WIDTH" --highpass-sigma 4 $SESSION --checkpoint-every 500 --resume --threads 1 --quiet
+  --seed 0 --base-width "$WIDTH" --highpass-sigma 4 $SESSION $GEOMETRY --checkpoint-every 500 --resume --threads 1 \
+  --quiet
 wait "$vae"
 trap - EXIT
 echo "training: $(( $(date +%s) - start )) s" >&2
