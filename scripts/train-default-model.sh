@@ -50,7 +50,7 @@ REAL=$(for k in $(seq 10 169); do printf '%s ' "$OUT/data/real$k"; done)
 # standardized inputs (models/README.md, session 11).
 SESSION="--session-normalization --augment-input-noise 1 --lr-schedule cosine"
 # Narrow geometric augmentation (shift 2 % of the side, scale 3 %, 2°; it was 5 %, 10 % and 10°): on real frames
-# of unseen people it gains the tracking VAE 0.026 over three seeds, the baseline 0.004 (models/README.md,
+# of unseen people it gains the tracking VAE 0.020 over four seeds, the baseline 0.001 (models/README.md,
 # session 18).
 GEOMETRY="--augment-shift 0.02 --augment-scale 0.03 --augment-rotation 2"
 # The two side by side, one torch thread each: this network's small convolutions run slower on two
