@@ -17,7 +17,13 @@ avatar map (sim/avatar.py) of the true expression with that one parameter held a
 recordings' mean, the others exact — what an encoder that reads everything but that parameter can
 reach (models/README.md, session 15). It needs groundtruth/expression.csv as well.
 
+With --unread NAME... it also prints the session bound for an encoder that reads the deviations of every
+facial parameter but those: z of the expression with them held at the training recordings' mean, minus
+that z's session mean, plus the training recordings' mean z (models/README.md, session 19: vergence,
+a turn of each eye by under a degree, which no encoder here has read).
+
   .venv/bin/python scripts/session_bound.py --train TRAIN_SYN... --recording EVAL... [--parameters]
+                                            [--unread vergence ...]
 """
 
 import argparse
@@ -26,6 +32,8 @@ import json
 import hmdtrack
 import numpy as np
 from hmdtrack_models.evaluate import running_mean, scores, z_r2_one_parameter_replaced
+from hmdtrack_models.sim.avatar import AvatarCode
+from hmdtrack_models.sim.expression import INDEX
 
 
 def ground_truth(path: str, table: str) -> np.ndarray:
@@ -54,6 +62,23 @@ def bounds(z: np.ndarray, offset: np.ndarray, warmup: int = 0) -> dict:
     return out
 
 
+def unread_bounds(expression: np.ndarray, held: np.ndarray, unread: list[str], offset: np.ndarray,
+                  warmup: int = 0) -> dict:
+    """`bounds` for an encoder blind to the parameters `unread`: the truth is z of `expression` [N, P], the
+    prediction z of it with those columns at `held` [P], minus that z's (whole or running) session mean,
+    plus `offset`."""
+    avatar = AvatarCode()
+    z, blind = avatar(expression), expression.copy()
+    for name in unread:
+        blind[:, INDEX[name]] = held[INDEX[name]]
+    z_blind = avatar(blind)
+    causal = z_blind - running_mean(z_blind) + offset
+    out = {"whole": r2(z, z_blind - z_blind.mean(axis=0) + offset), "causal": r2(z, causal)}
+    if 0 < warmup < len(z):
+        out[f"causal_after_{warmup}_frames"] = r2(z[warmup:], causal[warmup:])
+    return out
+
+
 def parameter_r2(expression: np.ndarray, held: np.ndarray) -> dict:
     """r2 of z = avatar(s) against avatar(s with one parameter at `held`'s value, the rest exact), for each
     facial parameter: what not reading it costs z (1 − r2). expression [N, P], held [P]."""
@@ -67,12 +92,18 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=150, help="also the causal bound without this many first frames")
     ap.add_argument("--parameters", action="store_true",
                     help="also r2 with each facial parameter held at the training recordings' mean")
+    ap.add_argument("--unread", nargs="+", default=[], metavar="NAME", choices=sorted(INDEX),
+                    help="also the bound with these facial parameters unread (held at the training recordings' mean)")
     args = ap.parse_args()
     offset = np.concatenate([ground_truth_z(p) for p in args.train]).mean(axis=0)
     report = {p: {k: round(v, 4) for k, v in bounds(ground_truth_z(p), offset, args.warmup).items()}
               for p in args.recording}
-    if args.parameters:
+    if args.parameters or args.unread:
         held = np.concatenate([ground_truth(p, "expression") for p in args.train]).mean(axis=0)
+    for p in args.recording if args.unread else []:
+        blind = unread_bounds(ground_truth(p, "expression"), held, args.unread, offset, args.warmup)
+        report[p].update({f"{k}_{'_'.join(args.unread)}_unread": round(v, 4) for k, v in blind.items()})
+    if args.parameters:
         for p in args.recording:
             report[p].update({f"{k}_held": round(v, 4) for k, v in parameter_r2(ground_truth(p, "expression"),
                                                                                 held).items()})

@@ -676,3 +676,29 @@ def test_session_bound_prices_each_facial_parameter_by_the_avatar_map(real_recor
     r2 = bound.parameter_r2(s, held)
     assert r2["tongue_out"] == 1.0  # held where it already is: nothing lost
     assert set(r2) == set(INDEX) and r2["jaw_open"] < 1.0 and r2["gaze_yaw"] < 1.0
+
+
+def test_session_bound_with_a_parameter_unread_is_the_bound_of_an_encoder_blind_to_it(real_recording):
+    from hmdtrack_models.sim.avatar import AvatarCode
+    from hmdtrack_models.sim.expression import INDEX
+
+    bound = script("session_bound")
+    s = bound.ground_truth(str(real_recording), "expression")
+    s[:, INDEX["tongue_out"]] = 0.25
+    z = AvatarCode()(s)
+    offset = z.mean(axis=0) + 0.01
+    held = s.mean(axis=0)
+    # Blind to nothing, or to a parameter that does not move: the bound of a reader of every deviation.
+    for unread in ([], ["tongue_out"]):
+        assert bound.unread_bounds(s, held, unread, offset, warmup=4) == pytest.approx(
+            bound.bounds(z, offset, warmup=4), rel=1e-12)
+    # Blind to the jaw: its deviations are lost, and with them what the bound reached.
+    blind = bound.unread_bounds(s, held, ["jaw_open"], offset)
+    seeing = bound.bounds(z, offset)
+    assert blind["whole"] < seeing["whole"] - 0.01 and blind["causal"] < seeing["causal"] - 0.01
+    # By hand, the whole-session figure: z with the jaw at the held value, about its own mean, plus the offset.
+    s_blind = s.copy()
+    s_blind[:, INDEX["jaw_open"]] = held[INDEX["jaw_open"]]
+    z_blind = AvatarCode()(s_blind)
+    expected = 1.0 - np.mean(((z_blind - z_blind.mean(axis=0) + offset - z) ** 2).mean(axis=0) / z.var(axis=0))
+    assert blind["whole"] == pytest.approx(expected, rel=1e-9)
