@@ -256,7 +256,8 @@ def export_main(args: argparse.Namespace) -> int:
             print("hmdtrack export: give a CHECKPOINT or --init-seed N, not both", file=sys.stderr)
             return 2
         export_checkpoint(args.checkpoint, args.out, args.name, args.calibration_recording if args.int8 else None)
-        print(f"wrote {args.out}", file=sys.stderr)  # stderr: a script's stdout stays its data
+        if not args.quiet:
+            print(f"wrote {args.out}", file=sys.stderr)  # stderr: a script's stdout stays its data
         return 0
     if args.init_seed is None:
         print("hmdtrack export: give a CHECKPOINT or --init-seed N", file=sys.stderr)
@@ -268,5 +269,6 @@ def export_main(args: argparse.Namespace) -> int:
     desc = (f"UNTRAINED: random initialization (seed {args.init_seed}), {args.input_size}x{args.input_size} inputs, "
             f"base width {args.base_width}, kernel {args.kernel_size}. Its z is not meaningful.")
     write_package(args.out, encoder, A, b, name=args.name, trained=False, description=desc)
-    print(f"wrote {args.out}", file=sys.stderr)
+    if not args.quiet:
+        print(f"wrote {args.out}", file=sys.stderr)
     return 0

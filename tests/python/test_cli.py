@@ -41,6 +41,9 @@ def test_run_says_when_the_model_is_untrained(tmp_path, real_recording):
     made = hmdtrack_cli("export", "--init-seed", "0", "--out", str(model))
     assert made.returncode == 0, made.stderr
     assert made.stdout == "" and f"wrote {model}" in made.stderr  # a script's stdout stays its data
+    quiet = hmdtrack_cli("export", "--init-seed", "0", "--out", str(tmp_path / "quiet"), "--quiet")
+    assert quiet.returncode == 0 and quiet.stdout == "" and quiet.stderr == "", quiet.stderr
+    assert (tmp_path / "quiet" / "manifest.json").exists()
     p = hmdtrack_cli("run", "--recording", str(real_recording), "--model", str(model), "--quiet")
     assert p.returncode == 0, p.stderr
     assert "untrained model (random weights)" in p.stderr

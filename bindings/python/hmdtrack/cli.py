@@ -457,6 +457,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="also write a statically quantized encoder (QDQ, int8 weights per channel)")
     export.add_argument("--calibration-recording", type=Path,
                         help="real-domain recording whose frames calibrate the int8 activation ranges")
+    export.add_argument("--quiet", action="store_true", help="nothing on stderr but errors")
     export.set_defaults(func=_export)
 
     try:
