@@ -37,6 +37,47 @@ def conv_output_side(side: int, kernel_size: int, layers: int = CONV_LAYERS) -> 
     return side
 
 
+def reached_taps(side: int, kernel_size: int, stride: int, padding: int) -> tuple[int, int]:
+    """The first and last kernel taps, along one axis, that reach the input of a convolution over `side`
+    samples; the taps outside them only ever multiply the zero padding. Deep in a branch the image has
+    shrunk to a pixel or two: at 64×64 the last two 3×3 convolutions see 1×1 maps, where only the centre
+    tap sees the image."""
+    out = (side + 2 * padding - kernel_size) // stride + 1
+    taps = [t for t in range(kernel_size) if any(0 <= o * stride - padding + t < side for o in range(out))]
+    return taps[0], taps[-1]
+
+
+def without_padding_taps(encoder: HeadsetEncoder) -> HeadsetEncoder:
+    """A copy of `encoder` that computes the same, each convolution's kernel cut to the taps that reach its
+    input (`reached_taps`) — what the exported graph carries: the taps cut multiply only zeros, so every
+    output is the same sum less its zero terms. At the shipped 64×64, width 16, that leaves the package's
+    float encoder a third of its size (models/README.md, session 19). A convolution stays as it is where
+    the cut would change its output's size."""
+    import copy
+
+    pruned = copy.deepcopy(encoder)
+    for role, branch in pruned.branches.items():
+        sides = list(encoder.input_sizes[role])
+        for i, conv in enumerate(branch.layers):
+            if not isinstance(conv, nn.Conv2d):
+                continue
+            (k_h, k_w), (s_h, s_w), (p_h, p_w) = conv.kernel_size, conv.stride, conv.padding
+            outs = [(n + 2 * p - k) // s + 1 for n, k, s, p in zip(sides, (k_h, k_w), (s_h, s_w), (p_h, p_w))]
+            (a_h, b_h), (a_w, b_w) = (reached_taps(n, k, s, p)
+                                      for n, k, s, p in zip(sides, (k_h, k_w), (s_h, s_w), (p_h, p_w)))
+            kernel, padding = (b_h - a_h + 1, b_w - a_w + 1), (p_h - a_h, p_w - a_w)
+            same_size = all((n + 2 * p - k) // s + 1 == o
+                            for n, k, s, p, o in zip(sides, kernel, (s_h, s_w), padding, outs))
+            if kernel != (k_h, k_w) and same_size and min(padding) >= 0:
+                cut = nn.Conv2d(conv.in_channels, conv.out_channels, kernel, stride=conv.stride, padding=padding)
+                with torch.no_grad():
+                    cut.weight.copy_(conv.weight[:, :, a_h:b_h + 1, a_w:b_w + 1])
+                    cut.bias.copy_(conv.bias)
+                branch.layers[i] = cut
+            sides = outs
+    return pruned
+
+
 def branch_channels(base_width: int, layers: int = CONV_LAYERS) -> list[int]:
     """Output channels per layer: base, base, 2·base, 2·base, 4·base, ... (doubling every other layer)."""
     return [base_width * 2 ** (i // 2) for i in range(layers)]

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from . import package
-from .encoder import ROLES, HeadsetEncoder, session_standardize
+from .encoder import ROLES, HeadsetEncoder, session_standardize, without_padding_taps
 
 OPSET = 17
 INT8_FILE = "encoder_int8.onnx"
@@ -49,8 +49,9 @@ class SessionGraph(torch.nn.Module):
 
 def export_onnx(encoder: HeadsetEncoder, path: Path) -> None:
     """Exports E with named inputs (one per role) and outputs mu_y, log_sigma_y; batch size is dynamic. A
-    session-normalized encoder is exported as its SessionGraph, with the names of `package.session_names`."""
-    encoder = encoder.eval()
+    session-normalized encoder is exported as its SessionGraph, with the names of `package.session_names`.
+    The graph's convolutions carry only the kernel taps that reach their inputs (`without_padding_taps`)."""
+    encoder = without_padding_taps(encoder).eval()
     dummy = tuple(torch.zeros(1, 1, *encoder.input_sizes[r]) for r in ROLES)
     inputs, outputs = list(ROLES), [package.MU_OUTPUT, package.LOG_SIGMA_OUTPUT]
     batched = [*ROLES, *outputs]

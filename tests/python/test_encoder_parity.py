@@ -11,7 +11,14 @@ onnx_reference = pytest.importorskip("onnx.reference")
 
 import hmdtrack  # noqa: E402
 from hmdtrack_models import export  # noqa: E402
-from hmdtrack_models.encoder import ROLES, HeadsetEncoder, branch_channels, conv_output_side  # noqa: E402
+from hmdtrack_models.encoder import (  # noqa: E402
+    ROLES,
+    HeadsetEncoder,
+    branch_channels,
+    conv_output_side,
+    reached_taps,
+    without_padding_taps,
+)
 
 
 @pytest.fixture(scope="module")
@@ -77,6 +84,39 @@ def test_architecture_follows_the_paper():
     assert e.fc_mu.out_features == 256 and e.fc_log_sigma.out_features == 256
     with pytest.raises(ValueError, match="vanishes"):
         HeadsetEncoder({r: (64, 64) for r in ROLES}, kernel_size=4)
+
+
+def test_the_exported_graph_cuts_the_kernel_taps_that_reach_only_padding(small_package):
+    # Along one axis, by hand: a 3-tap stride-2 convolution padded by 1 reaches one sample with its centre
+    # tap alone, two with the centre and the last, four with all three; the paper's 4-tap kernel reaches two
+    # samples with its middle two.
+    assert reached_taps(1, 3, 2, 1) == (1, 1) and reached_taps(2, 3, 2, 1) == (1, 2)
+    assert reached_taps(4, 3, 2, 1) == (0, 2) and reached_taps(2, 4, 2, 1) == (1, 2)
+    small = {"mouth": (48, 64), "eye_left": (32, 32), "eye_right": (32, 32)}
+    for sizes, kernel, width, kernels in (
+            ({r: (64, 64) for r in ROLES}, 3, 4, {r: [3, 3, 3, 3, 3, 2, 1, 1] for r in ROLES}),
+            (small, 3, 4, {"mouth": [3, 3, 3, 3, 3, 2, 1, 1], "eye_left": [3, 3, 3, 3, 2, 1, 1, 1]}),
+            ({r: (256, 256) for r in ROLES}, 4, 2, {r: [4] * 7 + [2] for r in ROLES})):
+        torch.manual_seed(0)
+        encoder = HeadsetEncoder(sizes, base_width=width, kernel_size=kernel).eval()
+        cut = without_padding_taps(encoder)
+        x = {r: torch.randn(3, 1, *sizes[r]) for r in ROLES}
+        with torch.no_grad():
+            for full, pruned in zip(encoder.encode_standardized(x), cut.encode_standardized(x)):
+                torch.testing.assert_close(pruned, full, rtol=0, atol=1e-6)
+        for role, want in kernels.items():
+            convs = [m for m in cut.branches[role].modules() if isinstance(m, torch.nn.Conv2d)]
+            assert [c.kernel_size[0] for c in convs] == want and all(c.stride == (2, 2) for c in convs)
+        assert sum(p.numel() for p in cut.parameters()) < sum(p.numel() for p in encoder.parameters())
+        # The encoder itself, which training goes on with, keeps its kernels.
+        assert all(m.kernel_size == (kernel, kernel) for m in encoder.modules() if isinstance(m, torch.nn.Conv2d))
+    # The package's graph is the cut one (and matches PyTorch's full encoder: the tests above).
+    import onnx
+
+    graph = onnx.load(str(small_package[0] / "encoder.onnx")).graph
+    shapes = [next(list(a.ints) for a in n.attribute if a.name == "kernel_shape") for n in graph.node
+              if n.op_type == "Conv"]
+    assert len(shapes) == 24 and shapes.count([1, 1]) == 2 + 3 + 3 and shapes.count([2, 2]) == 3
 
 
 def test_execution_provider_falls_back_to_cpu_and_says_why(default_model):
