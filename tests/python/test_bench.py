@@ -18,11 +18,14 @@ from hmdtrack.bench import OVERHEAD_ROUNDS, encoder_gflop  # noqa: E402
 
 def test_flop_count_of_the_default_encoder(default_model):
     # 64×64 inputs, kernel 3, widths 16,16,32,32,64,64,128,128; sides 32,16,8,4,2,1,1,1; three branches,
-    # then two 384→256 heads. FLOP = 2 · multiply-adds.
+    # then two 384→256 heads. FLOP = 2 · multiply-adds. The exported graph's kernels carry only the taps that
+    # reach their inputs (encoder.without_padding_taps): 2×2 of the sixth layer's over its 2×2 map, the centre
+    # of the seventh's and eighth's over 1×1.
     sides = [32, 16, 8, 4, 2, 1, 1, 1]
     outs = [16, 16, 32, 32, 64, 64, 128, 128]
+    taps = [9, 9, 9, 9, 9, 4, 1, 1]
     ins = [1, *outs[:-1]]
-    conv = sum(2 * o * s * s * i * 9 for o, s, i in zip(outs, sides, ins))
+    conv = sum(2 * o * s * s * i * k for o, s, i, k in zip(outs, sides, ins, taps))
     heads = 2 * (2 * 384 * 256)
     # The log high-pass, when the model has one: its blur is two 64×64 by 64×64 matrix products.
     sigma = json.loads((default_model / "manifest.json").read_text())["producer"]["encoder"].get("highpass_sigma", 0)
