@@ -9,6 +9,7 @@ no longer lists the zero member of an IntFlag); pass `--redirects 1 --tee 1`.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -19,6 +20,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+import threadpoolctl
 import torch
 
 from .data import ROLES, FrameSet, load_recordings
@@ -184,9 +186,30 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     out = Path(config.out)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
-    if config.threads or torch.get_num_threads() < (os.cpu_count() or 1) // world:
-        # Debian's torch starts with one thread (docs/performance.md).
-        torch.set_num_threads(config.threads or max(1, (os.cpu_count() or 1) // world))
+    with limited_threads(config.threads or max(1, (os.cpu_count() or 1) // world)):
+        return _train(config, resume, progress, rank, world, out)
+
+
+@contextlib.contextmanager
+def limited_threads(n: int):
+    """torch's own thread pool and the BLAS libraries' pools at n threads each while inside.
+
+    Debian's torch starts with one thread of its own (docs/performance.md) and leaves its matrix
+    products to OpenBLAS (pthreads), whose pool torch.set_num_threads does not reach: it keeps one
+    thread per core, and its idle workers wait by spinning in sched_yield. Two trainings side by side
+    on two cores with `--threads 1` each then kept four threads busy: the default's VAE took 1.66 s a
+    step beside the baseline, 0.17 s with both pools at one thread (docs/performance.md, session 20).
+    """
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        with threadpoolctl.threadpool_limits(n, user_api="blas"):
+            yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def _train(config: TrainConfig, resume: bool, progress: bool, rank: int, world: int, out: Path) -> Path:
     device = torch.device(config.device)
 
     if config.labelled_real:  # the real frames take the synthetic ones' place: labelled, and the only modality

@@ -14,8 +14,10 @@ import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
+threadpoolctl = pytest.importorskip("threadpoolctl")
 
 import hmdtrack  # noqa: E402
+from hmdtrack_models import train as train_module  # noqa: E402
 from hmdtrack_models.data import load_recordings  # noqa: E402
 from hmdtrack_models.evaluate import scores  # noqa: E402
 from hmdtrack_models.export import export_checkpoint  # noqa: E402
@@ -202,6 +204,27 @@ def test_highpass_model_exports_and_measures_statistics_of_what_it_sees(tmp_path
     # the C++ core matches.
     p = hmdtrack.ModelPackage.load(str(export_checkpoint(ckpt, tmp_path / "pkg", "test")))
     assert worst_mu_difference(p, model, frames[:8]) <= 1e-4
+
+
+def blas_threads() -> list[int]:
+    return [pool["num_threads"] for pool in threadpoolctl.threadpool_info() if pool["user_api"] == "blas"]
+
+
+def test_threads_bound_torch_and_its_blas_while_training(tmp_path, real_recording, synthetic_recording, monkeypatch):
+    # torch.set_num_threads alone leaves OpenBLAS's pool at one thread per CPU (Debian's torch).
+    assert blas_threads(), "no BLAS library is loaded: nothing here would be limited"
+    torch_before, blas_before = torch.get_num_threads(), blas_threads()
+    seen = []
+
+    def record(*args):
+        seen.append((torch.get_num_threads(), blas_threads()))
+        return tmp_path / "none"
+
+    monkeypatch.setattr(train_module, "_train", record)
+    for threads in (1, 3):
+        train(config(tmp_path, real_recording, synthetic_recording, threads=threads), progress=False)
+    assert seen == [(1, [1] * len(blas_before)), (3, [3] * len(blas_before))]
+    assert (torch.get_num_threads(), blas_threads()) == (torch_before, blas_before)  # given back after
 
 
 def test_baseline_trains_without_real_frames(tmp_path, real_recording, synthetic_recording):

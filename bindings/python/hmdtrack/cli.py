@@ -403,7 +403,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="diagnosis only: train the --baseline on the --real recordings with their own z.csv, "
                          "which §5.1 never has (what the encoder reads of real frames without the transfer)")
     tr.add_argument("--resume", action="store_true", default=False, help="continue from --out/checkpoint.pt")
-    tr.add_argument("--threads", type=int, help="torch threads (0: the CPUs, shared among ranks)")
+    tr.add_argument("--threads", type=int,
+                    help="threads of torch and of its BLAS library each (0: the CPUs, shared among ranks)")
     tr.add_argument("--quiet", action="store_true", default=False,
                     help="no progress bar, and nothing on stderr but errors")
     tr.set_defaults(func=_train)
