@@ -13,11 +13,14 @@ To compare with the reference BLAS, put Debian's libblas3/liblapack3 first on th
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import time
 
+import threadpoolctl
 import torch
 from hmdtrack_models.encoder import ROLES, HeadsetEncoder
+from hmdtrack_models.train import limited_threads
 
 CONFIGS = {
     "default": {"side": 64, "base_width": 16, "kernel_size": 3},
@@ -53,14 +56,17 @@ def main() -> None:
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--configs", nargs="+", default=list(CONFIGS))
-    p.add_argument("--threads", type=int, help="torch.set_num_threads (Debian's build defaults to 1)")
+    p.add_argument("--threads", type=int,
+                   help="threads of torch and of its BLAS library each, as hmdtrack train --threads (default: "
+                        "torch's own, Debian's build starting with 1, and the BLAS library's)")
     args = p.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    out = {"torch": torch.__version__, "threads": torch.get_num_threads(), "batch": args.batch,
-           "mkldnn": torch.backends.mkldnn.is_available()}
-    for name in args.configs:
-        out[f"{name}_steps_per_s"] = round(steps_per_second(name, args.batch, args.steps), 3)
+    with limited_threads(args.threads) if args.threads else contextlib.nullcontext():
+        out = {"torch": torch.__version__, "threads": torch.get_num_threads(),
+               "blas_threads": [pool["num_threads"] for pool in threadpoolctl.threadpool_info()
+                                if pool["user_api"] == "blas"],
+               "batch": args.batch, "mkldnn": torch.backends.mkldnn.is_available()}
+        for name in args.configs:
+            out[f"{name}_steps_per_s"] = round(steps_per_second(name, args.batch, args.steps), 3)
     print(json.dumps(out))
 
 

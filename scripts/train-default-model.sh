@@ -53,8 +53,10 @@ SESSION="--session-normalization --augment-input-noise 1 --lr-schedule cosine"
 # of unseen people it gains the tracking VAE 0.020 over four seeds, the baseline 0.001 (models/README.md,
 # session 18).
 GEOMETRY="--augment-shift 0.02 --augment-scale 0.03 --augment-rotation 2"
-# The two side by side, one torch thread each: this network's small convolutions run slower on two
-# threads than on one (the VAE's step: 0.38 s on two, 0.14 on one; docs/performance.md, session 11).
+# The two side by side, one thread each (`--threads 1`: torch's and its BLAS library's): this network's small
+# convolutions run slower on two threads than on one (the VAE's step: 0.38 s on two, 0.14 on one;
+# docs/performance.md, session 11), and OpenBLAS's pool left at two threads spun while the other trained
+# (the VAE's step beside the baseline 1.66 s instead of 0.17: session 20).
 # The VAE's batch: 32 synthetic frames, as many as the baseline's, and 16 real ones (models/README.md, session 13).
 # shellcheck disable=SC2086
 $HM train --real $REAL --synthetic $SYN --out "$OUT/vae" --steps "$STEPS" --batch 48 --real-batch 16 --lr 1e-3 \
