@@ -223,7 +223,10 @@ def test_threads_bound_torch_and_its_blas_while_training(tmp_path, real_recordin
     monkeypatch.setattr(train_module, "_train", record)
     for threads in (1, 3):
         train(config(tmp_path, real_recording, synthetic_recording, threads=threads), progress=False)
-    assert seen == [(1, [1] * len(blas_before)), (3, [3] * len(blas_before))]
+    (torch_one, blas_one), (torch_three, blas_three) = seen
+    assert torch_one == 1 and blas_one == [1] * len(blas_before)
+    # A pool goes up to its library's own maximum at most (a library built for fewer threads keeps fewer).
+    assert torch_three == 3 and max(blas_three) == 3 and all(n <= 3 for n in blas_three)
     assert (torch.get_num_threads(), blas_threads()) == (torch_before, blas_before)  # given back after
 
 
