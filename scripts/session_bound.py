@@ -52,11 +52,13 @@ def r2(z: np.ndarray, prediction: np.ndarray) -> float:
     return scores(z, prediction)["r2"]
 
 
-def bounds(z: np.ndarray, offset: np.ndarray, warmup: int = 0) -> dict:
-    """r2 of z − m + offset with m the whole recording's mean z and with its running mean; `warmup`:
-    the causal figure also without the first frames (what the first seconds of a session cost)."""
-    causal = z - running_mean(z) + offset
-    out = {"whole": r2(z, z - z.mean(axis=0) + offset), "causal": r2(z, causal)}
+def bounds(z: np.ndarray, offset: np.ndarray, warmup: int = 0, read: np.ndarray | None = None) -> dict:
+    """r2 of read − m + offset with m read's whole-recording mean and with its running mean, `read` the z
+    whose deviations the encoder reads (z itself unless given); `warmup`: the causal figure also without the
+    first frames (what the first seconds of a session cost)."""
+    read = z if read is None else read
+    causal = read - running_mean(read) + offset
+    out = {"whole": r2(z, read - read.mean(axis=0) + offset), "causal": r2(z, causal)}
     if 0 < warmup < len(z):
         out[f"causal_after_{warmup}_frames"] = r2(z[warmup:], causal[warmup:])
     return out
@@ -64,19 +66,13 @@ def bounds(z: np.ndarray, offset: np.ndarray, warmup: int = 0) -> dict:
 
 def unread_bounds(expression: np.ndarray, held: np.ndarray, unread: list[str], offset: np.ndarray,
                   warmup: int = 0) -> dict:
-    """`bounds` for an encoder blind to the parameters `unread`: the truth is z of `expression` [N, P], the
-    prediction z of it with those columns at `held` [P], minus that z's (whole or running) session mean,
-    plus `offset`."""
+    """`bounds` for an encoder blind to the parameters `unread`: the truth is z of `expression` [N, P], what
+    it reads z of the expression with those columns at `held` [P]."""
     avatar = AvatarCode()
-    z, blind = avatar(expression), expression.copy()
+    blind = expression.copy()
     for name in unread:
         blind[:, INDEX[name]] = held[INDEX[name]]
-    z_blind = avatar(blind)
-    causal = z_blind - running_mean(z_blind) + offset
-    out = {"whole": r2(z, z_blind - z_blind.mean(axis=0) + offset), "causal": r2(z, causal)}
-    if 0 < warmup < len(z):
-        out[f"causal_after_{warmup}_frames"] = r2(z[warmup:], causal[warmup:])
-    return out
+    return bounds(avatar(expression), offset, warmup, read=avatar(blind))
 
 
 def parameter_r2(expression: np.ndarray, held: np.ndarray) -> dict:
@@ -100,13 +96,13 @@ def main() -> None:
               for p in args.recording}
     if args.parameters or args.unread:
         held = np.concatenate([ground_truth(p, "expression") for p in args.train]).mean(axis=0)
-    for p in args.recording if args.unread else []:
-        blind = unread_bounds(ground_truth(p, "expression"), held, args.unread, offset, args.warmup)
-        report[p].update({f"{k}_{'_'.join(args.unread)}_unread": round(v, 4) for k, v in blind.items()})
-    if args.parameters:
         for p in args.recording:
-            report[p].update({f"{k}_held": round(v, 4) for k, v in parameter_r2(ground_truth(p, "expression"),
-                                                                                held).items()})
+            expression = ground_truth(p, "expression")
+            if args.unread:
+                blind = unread_bounds(expression, held, args.unread, offset, args.warmup)
+                report[p].update({f"{k}_{'_'.join(args.unread)}_unread": round(v, 4) for k, v in blind.items()})
+            if args.parameters:
+                report[p].update({f"{k}_held": round(v, 4) for k, v in parameter_r2(expression, held).items()})
     keys = next(iter(report.values())).keys()
     report["mean"] = {k: round(float(np.mean([r[k] for r in report.values()])), 4) for k in keys}
     print(json.dumps(report, indent=1))

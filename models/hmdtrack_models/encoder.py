@@ -11,6 +11,7 @@ layers.
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -53,25 +54,23 @@ def without_padding_taps(encoder: HeadsetEncoder) -> HeadsetEncoder:
     output is the same sum less its zero terms. At the shipped 64×64, width 16, that leaves the package's
     float encoder a third of its size (models/README.md, session 19). A convolution stays as it is where
     the cut would change its output's size."""
-    import copy
-
     pruned = copy.deepcopy(encoder)
     for role, branch in pruned.branches.items():
-        sides = list(encoder.input_sizes[role])
+        sides = encoder.input_sizes[role]
         for i, conv in enumerate(branch.layers):
             if not isinstance(conv, nn.Conv2d):
                 continue
-            (k_h, k_w), (s_h, s_w), (p_h, p_w) = conv.kernel_size, conv.stride, conv.padding
-            outs = [(n + 2 * p - k) // s + 1 for n, k, s, p in zip(sides, (k_h, k_w), (s_h, s_w), (p_h, p_w))]
-            (a_h, b_h), (a_w, b_w) = (reached_taps(n, k, s, p)
-                                      for n, k, s, p in zip(sides, (k_h, k_w), (s_h, s_w), (p_h, p_w)))
-            kernel, padding = (b_h - a_h + 1, b_w - a_w + 1), (p_h - a_h, p_w - a_w)
-            same_size = all((n + 2 * p - k) // s + 1 == o
-                            for n, k, s, p, o in zip(sides, kernel, (s_h, s_w), padding, outs))
-            if kernel != (k_h, k_w) and same_size and min(padding) >= 0:
+            axes = list(zip(sides, conv.kernel_size, conv.stride, conv.padding))
+            outs = tuple((n + 2 * p - k) // s + 1 for n, k, s, p in axes)
+            first, last = zip(*(reached_taps(*axis) for axis in axes))
+            kernel = tuple(b - a + 1 for a, b in zip(first, last))
+            # The first reached tap is at most the padding (the tap at the padding reaches sample 0).
+            padding = tuple(p - a for (_, _, _, p), a in zip(axes, first))
+            same_size = all((n + 2 * q - k) // s + 1 == o for (n, _, s, _), k, q, o in zip(axes, kernel, padding, outs))
+            if kernel != conv.kernel_size and same_size:
                 cut = nn.Conv2d(conv.in_channels, conv.out_channels, kernel, stride=conv.stride, padding=padding)
                 with torch.no_grad():
-                    cut.weight.copy_(conv.weight[:, :, a_h:b_h + 1, a_w:b_w + 1])
+                    cut.weight.copy_(conv.weight[:, :, first[0]:last[0] + 1, first[1]:last[1] + 1])
                     cut.bias.copy_(conv.bias)
                 branch.layers[i] = cut
             sides = outs
