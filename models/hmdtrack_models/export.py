@@ -94,7 +94,7 @@ def with_session_statistics(model: Path, feeds: list[dict], session: dict,
 def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_recording: Path,
                   frames: int = CALIBRATION_FRAMES, session: dict | None = None) -> dict:
     """A statically quantized copy of the encoder (ONNX Runtime's quantization tools): QDQ format,
-    int8 weights per output channel, uint8 activations whose ranges are measured on real headset
+    int8 weights in 7 bits per output channel, uint8 activations whose ranges are measured on real headset
     frames of `calibration_recording`, preprocessed exactly as at run time (with `session`, the
     manifest's session block, each frame fed with the statistics of the recording so far), by the one of
     INT8_CALIBRATIONS whose mu_y stays nearest the float encoder's on other frames of it. Returns what
@@ -127,10 +127,9 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
                              f"needs at least 10")
     pick = np.linspace(0, len(batches) - 1, min(frames, len(batches))).round().astype(int)
     # Ranges are measured on every other picked frame; the frames between judge them: the calibration
-    # whose int8 mu_y stays nearest the float encoder's there is kept (its relative RMS error). min-max
-    # ranges follow a few outlying activations, which costs the rest of a tensor its resolution: on
-    # session 13's default the int8 encoder scored r2 0.35 against the float one's 0.47 with them, 0.45
-    # with the 99.99th percentile (models/README.md, session 13) — chosen here without any labelled frame.
+    # whose int8 mu_y stays nearest the float encoder's there is kept (its relative RMS error), chosen
+    # without any labelled frame. Which is nearest depends on the encoder: with the shipped default, min-max
+    # and the 99.999th percentile (0.068, 0.066), the 99.99th clipping too much (0.125; session 21).
     fit, judge = pick[0::2], pick[1::2]
     floating = onnxruntime.InferenceSession(str(float_model), providers=["CPUExecutionProvider"])
     mu_name = floating.get_outputs()[0].name
@@ -149,12 +148,21 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
     try:
         quant_pre_process(str(float_model), str(pre), skip_symbolic_shape=True)
         fixed = input_transform_nodes(onnx.load(str(pre)))
+        # Weights in 7 bits (-64..64 per output channel, reduce_range), activations in 8. On x86 CPUs without
+        # VNNI (AVX2, AVX-512F) ONNX Runtime multiplies uint8 activations by int8 weights with VPMADDUBSW,
+        # which adds each pair of products into int16 with saturation (2 x 255 x 127 > 32,767). Its
+        # quantization docs (FAQ): reduce_range "is designed for the U8S8 format on AVX2 and AVX512 (non-VNNI)
+        # machines to mitigate saturation issues", "generally" needed there with per_channel. On this
+        # project's AVX2 machine the saturated sums were most of the int8 encoders' error: the width-32 VAE's
+        # int8 mu_y 0.73 of its spread off the float encoder's with 8-bit weights and min-max ranges, where the
+        # same QDQ graph computed in float is 0.068 off; with 7-bit weights the integer kernels give 0.072,
+        # what the QDQ graph gives (models/README.md, session 21).
         for name, method, options in INT8_CALIBRATIONS:
             with contextlib.redirect_stdout(io.StringIO()):  # the percentile calibrator prints its ranges
                 quantize_static(str(pre), str(trial), Frames(), quant_format=QuantFormat.QDQ, per_channel=True,
                                 weight_type=QuantType.QInt8, activation_type=QuantType.QUInt8,
-                                nodes_to_exclude=fixed, calibrate_method=getattr(CalibrationMethod, method),
-                                extra_options=dict(options))
+                                reduce_range=True, nodes_to_exclude=fixed,
+                                calibrate_method=getattr(CalibrationMethod, method), extra_options=dict(options))
             quantized = onnxruntime.InferenceSession(str(trial), providers=["CPUExecutionProvider"])
             got = np.concatenate([quantized.run([mu_name], batches[k])[0] for k in judge])
             errors[name] = float(np.sqrt(np.mean((got - want) ** 2) / np.mean((want - want.mean(0)) ** 2)))
@@ -164,7 +172,8 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
         pre.unlink(missing_ok=True)
         trial.unlink(missing_ok=True)
     best = min(errors, key=errors.get)
-    return {"format": "QDQ", "weights": "int8, per channel", "activations": f"uint8, per tensor, {best}",
+    return {"format": "QDQ", "weights": "int8 in 7 bits (reduce_range), per channel",
+            "activations": f"uint8, per tensor, {best}",
             "float": "the fixed input transform (log high-pass, standardization by modality or session)",
             # The recording's folder name and headset, not the path on the exporting machine.
             "calibration_recording": Path(calibration_recording).name, "calibration_headset": reader.info.headset_id,

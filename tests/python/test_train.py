@@ -155,6 +155,38 @@ def test_int8_export_stays_close_to_pytorch(tmp_path, real_recording, synthetic_
         export_checkpoint(ckpt, tmp_path / "pkg2", "test", int8_calibration=synthetic_recording)
 
 
+def test_int8_kernels_compute_what_the_quantized_graph_says(tmp_path, real_recording, default_model):
+    # The shipped default's float encoder (trained: its activations and weights are what saturation needs)
+    # quantized anew on the real fixture frames. ONNX Runtime with its graph optimizations fuses each
+    # DequantizeLinear -> Conv -> QuantizeLinear into an integer kernel; without them it computes the same
+    # QDQ graph in float. On x86 without VNNI, 8-bit weights saturated the integer kernels' int16 pair
+    # sums: measured here (AVX2) 0.16 of mu_y's spread apart, and 0.020 with 7-bit weights (the rest is
+    # the requantizations' rounding, a step here and there). On a VNNI or ARM CPU both would pass.
+    import onnxruntime as ort
+    from hmdtrack_models.export import quantize_int8, with_session_statistics
+
+    manifest = json.loads((default_model / "manifest.json").read_text())
+    out = tmp_path / "int8.onnx"
+    made = quantize_int8(default_model / "encoder.onnx", out, manifest["inputs"], real_recording,
+                         session=manifest["session"])
+    assert made["weights"] == "int8 in 7 bits (reduce_range), per channel"
+    p = hmdtrack.ModelPackage.load(str(default_model))
+    feeds = with_session_statistics(default_model / "encoder.onnx",
+                                    [{i["name"]: f["inputs"][i["role"]][None, None] for i in p.inputs}
+                                     for f in hmdtrack.HeadsetFrames(str(real_recording), p.inputs)],
+                                    manifest["session"], {i["role"]: i["name"] for i in p.inputs})
+
+    def mu_y(level):
+        options = ort.SessionOptions()
+        options.graph_optimization_level = level
+        graph = ort.InferenceSession(str(out), options, providers=["CPUExecutionProvider"])
+        return np.concatenate([graph.run(["mu_y"], feed)[0] for feed in feeds])
+
+    kernels, graph = mu_y(ort.GraphOptimizationLevel.ORT_ENABLE_ALL), mu_y(ort.GraphOptimizationLevel.ORT_DISABLE_ALL)
+    spread = np.sqrt(np.mean((graph - graph.mean(0)) ** 2))
+    assert np.sqrt(np.mean((kernels - graph) ** 2)) < 0.05 * spread
+
+
 def test_regressor_works_on_standardized_z(tmp_path, real_recording, synthetic_recording):
     ckpt = train(config(tmp_path, real_recording, synthetic_recording, steps=1, lr=1e-12), progress=False)
     model, _, _ = load_checkpoint(ckpt)

@@ -455,7 +455,7 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--kernel-size", type=int, default=3, help="conv kernel size (untrained)")
     export.add_argument("--name", default="default")
     export.add_argument("--int8", action="store_true",
-                        help="also write a statically quantized encoder (QDQ, int8 weights per channel)")
+                        help="also write a statically quantized encoder (QDQ, 7-bit int8 weights per channel)")
     export.add_argument("--calibration-recording", type=Path,
                         help="real-domain recording whose frames calibrate the int8 activation ranges")
     export.add_argument("--quiet", action="store_true", help="nothing on stderr but errors")
