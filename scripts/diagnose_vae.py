@@ -47,7 +47,7 @@ from hmdtrack_models.data import load_recordings, match_groundtruth
 from hmdtrack_models.encoder import ROLES
 from hmdtrack_models.evaluate import running_mean, scores, z_r2_one_parameter_replaced
 from hmdtrack_models.sim.expression import NAMES
-from hmdtrack_models.train import _of_frames, _seen, _session_statistics, load_checkpoint
+from hmdtrack_models.train import _of_frames, _seen, _session_statistics, limited_threads, load_checkpoint
 
 RIDGE = 10.0  # the oracle's penalty: 300 frames against 257 unknowns per z dimension need one
 CROSS_RIDGE = 1.0  # the cross-recording map's: thousands of frames need hardly any
@@ -92,9 +92,13 @@ def main() -> None:
                     help="training synthetic recordings (for the mean code and the facial parameters' regression)")
     ap.add_argument("--train-real", nargs="*", default=[],
                     help="training real recordings with their z (for the cross-recording ridge map on real codes)")
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=2, help="torch's threads and its BLAS library's (as train's)")
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    with limited_threads(args.threads):
+        diagnose(args)
+
+
+def diagnose(args: argparse.Namespace) -> None:
     model, config, step = load_checkpoint(args.checkpoint)
 
     def encode(path: str, real: bool):
