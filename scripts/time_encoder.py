@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 # SPDX-License-Identifier: Apache-2.0
 """Bare ONNX Runtime time of model packages' encoders (docs/performance.md): Encoder.time_runs, back
-to back on bound inputs, p50 and mean over 1,000 runs per package and thread count.
+to back on bound inputs, p50 and mean over 1,000 runs per package, encoder (float, and int8 with --int8) and
+thread count.
 Usage: .venv/bin/python scripts/time_encoder.py PACKAGE [PACKAGE ...] [--threads 1 2] [--int8]"""
 
 import argparse
