@@ -150,9 +150,11 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
         fixed = input_transform_nodes(onnx.load(str(pre)))
         # Weights in 7 bits (-64..64 per output channel, reduce_range), activations in 8. On x86 CPUs without
         # VNNI (AVX2, AVX-512F) ONNX Runtime multiplies uint8 activations by int8 weights with VPMADDUBSW,
-        # which adds each pair of products into int16 with saturation (2 x 255 x 127 > 32,767). Its
-        # quantization docs (FAQ): reduce_range "is designed for the U8S8 format on AVX2 and AVX512 (non-VNNI)
-        # machines to mitigate saturation issues", "generally" needed there with per_channel. On this
+        # which adds each pair of products into int16 with saturation: 2 x 255 x 127 exceeds 32,767, and
+        # 2 x 255 x 64 = 32,640 does not, so 7-bit weights cannot saturate it. ONNX Runtime's quantization
+        # docs (onnxruntime.ai/docs/performance/model-optimizations/quantization.html, "When to use reduce-range
+        # and per-channel quantization?"): reduce_range "is designed for the U8S8 format on AVX2 and AVX512
+        # (non-VNNI) machines to mitigate saturation issues", "generally" needed there with per_channel. On this
         # project's AVX2 machine the saturated sums were most of the int8 encoders' error: the width-32 VAE's
         # int8 mu_y 0.73 of its spread off the float encoder's with 8-bit weights and min-max ranges, where the
         # same QDQ graph computed in float is 0.068 off; with 7-bit weights the integer kernels give 0.072,
