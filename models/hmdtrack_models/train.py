@@ -58,6 +58,7 @@ class TrainConfig:
     real_batch: int = 0  # the tracking VAE's real frames per batch, the rest synthetic (0: half, batch // 2)
     lr: float = 2e-4
     lr_schedule: str = "constant"  # or "cosine": lr · ½(1 + cos(π · step / steps)), see learning_rate()
+    clip_grad_norm: float = 0.0  # each step's gradients scaled to this total L2 norm where above it (0: never)
     seed: int = 0
     input_size: int = 64
     eye_input_size: int = 0  # the eye cameras' input side (0: input_size); models/README.md, session 14
@@ -143,7 +144,7 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
               ("augment-blur", config.augment_blur, math.inf), ("contrast-sigma", config.contrast_sigma, math.inf),
               ("highpass-sigma", config.highpass_sigma, math.inf), ("lambda-y", config.lambda_y, math.inf),
               ("augment-noise", config.augment_noise, math.inf), ("augment-light", config.augment_light, math.inf),
-              ("decoder-blur", config.decoder_blur, math.inf),
+              ("decoder-blur", config.decoder_blur, math.inf), ("clip-grad-norm", config.clip_grad_norm, math.inf),
               ("augment-input-noise", config.augment_input_noise, math.inf))
     for name, value, top in ranges:
         if not 0 <= value < top:
@@ -285,6 +286,8 @@ def _train(config: TrainConfig, resume: bool, progress: bool, rank: int, world: 
                                     f"{ckpt_path} holds the last checkpoint before it. Lower --lr "
                                     f"({learning_rate(config, step):g} at this step).")
             loss.backward()
+            if config.clip_grad_norm:  # after backward: under DDP the gradients are every rank's average by then
+                torch.nn.utils.clip_grad_norm_(model.parameters(), config.clip_grad_norm)
             optimizer.step()
             step += 1
             if bar is not None:

@@ -187,6 +187,27 @@ def test_int8_kernels_compute_what_the_quantized_graph_says(tmp_path, real_recor
     assert np.sqrt(np.mean((kernels - graph) ** 2)) < 0.05 * spread
 
 
+def test_clip_grad_norm_bounds_the_gradients_each_step_takes(tmp_path, real_recording, synthetic_recording,
+                                                           monkeypatch):
+    norms = []
+    step = torch.optim.Adam.step
+
+    def recorded(self, *args, **kwargs):  # the gradients' total norm as the optimizer gets them
+        grads = [p.grad for group in self.param_groups for p in group["params"] if p.grad is not None]
+        norms.append(float(torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads]))))
+        return step(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.optim.Adam, "step", recorded)
+    train(config(tmp_path, real_recording, synthetic_recording, "free", steps=3), progress=False)
+    free, norms[:] = list(norms), []
+    assert min(free) > 1.0  # the eq. 9 sums of a batch of 4: gradients far above the bound below
+    train(config(tmp_path, real_recording, synthetic_recording, "clipped", steps=3, clip_grad_norm=1.0),
+          progress=False)
+    assert len(norms) == 3 and max(norms) == pytest.approx(1.0, rel=1e-4)
+    with pytest.raises(ValueError, match="--clip-grad-norm must be at least 0"):
+        train(config(tmp_path, real_recording, synthetic_recording, "bad", clip_grad_norm=-1.0), progress=False)
+
+
 def test_regressor_works_on_standardized_z(tmp_path, real_recording, synthetic_recording):
     ckpt = train(config(tmp_path, real_recording, synthetic_recording, steps=1, lr=1e-12), progress=False)
     model, _, _ = load_checkpoint(ckpt)

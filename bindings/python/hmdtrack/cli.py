@@ -337,6 +337,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--lr", type=float)
     tr.add_argument("--lr-schedule", choices=("constant", "cosine"),
                     help="constant (the default) or decayed along half a cosine to 0 at the last step")
+    tr.add_argument("--clip-grad-norm", type=float, metavar="X",
+                    help="scale each step's gradients down to total L2 norm X where above it (default 0: never)")
     tr.add_argument("--seed", type=int)
     tr.add_argument("--input-size", type=int, help="encoder input side in pixels (default 64)")
     tr.add_argument("--eye-input-size", type=int, metavar="N",
