@@ -284,7 +284,8 @@ def _train(config: TrainConfig, resume: bool, progress: bool, rank: int, world: 
                 terms = ", ".join(f"{k} {parts[k].item():.4g}" for k in ("H", "A", "KL"))
                 raise DivergedError(f"train: the loss is {loss.item()} at step {step + 1} ({terms}); "
                                     f"{ckpt_path} holds the last checkpoint before it. Lower --lr "
-                                    f"({learning_rate(config, step):g} at this step).")
+                                    f"({learning_rate(config, step):g} at this step) or bound the gradients "
+                                    f"(--clip-grad-norm; models/README.md, session 21).")
             loss.backward()
             if config.clip_grad_norm:  # after backward: under DDP the gradients are every rank's average by then
                 torch.nn.utils.clip_grad_norm_(model.parameters(), config.clip_grad_norm)

@@ -720,7 +720,8 @@ def test_a_loss_that_turns_nan_stops_training_and_keeps_the_last_finite_checkpoi
 
     monkeypatch.setattr(training, "loss_eq9", nan_at_third_step)
     cfg = config(tmp_path, real_recording, synthetic_recording, steps=6, checkpoint_every=2)
-    with pytest.raises(training.DivergedError, match=r"the loss is nan at step 3 \(H .*\).*Lower --lr"):
+    said = r"the loss is nan at step 3 \(H .*\).*Lower --lr .* or bound the gradients \(--clip-grad-norm"
+    with pytest.raises(training.DivergedError, match=said):
         train(cfg, progress=False)
     state = torch.load(tmp_path / "t" / "checkpoint.pt")
     assert state["step"] == 2
