@@ -17,10 +17,9 @@ import contextlib
 import json
 import time
 
-import threadpoolctl
 import torch
 from hmdtrack_models.encoder import ROLES, HeadsetEncoder
-from hmdtrack_models.train import limited_threads
+from hmdtrack_models.train import blas_threads, limited_threads
 
 CONFIGS = {
     "default": {"side": 64, "base_width": 16, "kernel_size": 3},
@@ -62,8 +61,7 @@ def main() -> None:
     args = p.parse_args()
     with limited_threads(args.threads) if args.threads else contextlib.nullcontext():
         out = {"torch": torch.__version__, "threads": torch.get_num_threads(),
-               "blas_threads": [pool["num_threads"] for pool in threadpoolctl.threadpool_info()
-                                if pool["user_api"] == "blas"],
+               "blas_threads": blas_threads(),
                "batch": args.batch, "mkldnn": torch.backends.mkldnn.is_available()}
         for name in args.configs:
             out[f"{name}_steps_per_s"] = round(steps_per_second(name, args.batch, args.steps), 3)

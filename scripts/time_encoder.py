@@ -19,12 +19,12 @@ def main() -> None:
     args = ap.parse_args()
     for path in args.packages:
         package = hmdtrack.ModelPackage.load(path)
+        if args.int8 and not package.has_int8:
+            raise SystemExit(f"{path}: --int8, but the package has no int8 encoder")
         shapes = {i["role"]: (i["height"], i["width"]) for i in package.inputs}
         x = [np.random.default_rng(0).random(shapes[r], dtype=np.float32) for r in hmdtrack.ROLES]
         for threads in args.threads:
             for int8 in (False, True) if args.int8 else (False,):
-                if int8 and not package.has_int8:
-                    raise SystemExit(f"{path}: --int8, but the package has no int8 encoder")
                 encoder = hmdtrack.Encoder(package, intra_op_threads=threads, int8=int8)
                 encoder.run(*x)  # binds the inputs
                 encoder.time_runs(50)

@@ -210,6 +210,11 @@ def limited_threads(n: int):
         torch.set_num_threads(before)
 
 
+def blas_threads() -> list[int]:
+    """The thread count of each BLAS library's pool loaded in this process (what limited_threads sets)."""
+    return [pool["num_threads"] for pool in threadpoolctl.threadpool_info() if pool["user_api"] == "blas"]
+
+
 def _train(config: TrainConfig, resume: bool, progress: bool, rank: int, world: int, out: Path) -> Path:
     device = torch.device(config.device)
 
