@@ -14,7 +14,8 @@
 # encoder learnt those six faces and missed a seventh, and 160 sessions read an unseen person's real
 # frames better than 40 (models/README.md, session 12). Evaluation: identity 9,
 # seed 3000 (the issue's recording), and identities 5-8, seeds 3005-3008 — one person decides little
-# (models/README.md, session 6) — 600 real frames at 15 Hz each.
+# (models/README.md, session 6) — 600 real frames at 15 Hz each. Every recording opens with a neutral hold of
+# one second (`--neutral-hold 1`: the face at rest, looking straight ahead), the eyes' session reference.
 set -eu
 OUT=${1:-build/default-model}
 HM=${HMDTRACK:-.venv/bin/hmdtrack}
@@ -42,13 +43,15 @@ start=$(date +%s)
   # One process per recording, $JOBS at a time; a recording is complete once it has its final name.
   [ -d "$dir" ] || echo "$dir $args"
 done | xargs -r -P "$JOBS" -L 1 sh -c 'rm -rf "$0.tmp" && '"$HM"' simulate --out "$0.tmp" "$@" --size 128x128 \
-  --workers 1 --quiet >/dev/null && mv "$0.tmp" "$0"'
+  --neutral-hold 1 --workers 1 --quiet >/dev/null && mv "$0.tmp" "$0"'
 echo "data: $(( $(date +%s) - start )) s" >&2
 SYN=$(for k in $(seq 10 169); do printf '%s ' "$OUT/data/syn-hl$k"; done)
 REAL=$(for k in $(seq 10 169); do printf '%s ' "$OUT/data/real$k"; done)
 # Both standardize each image with its session's statistics and train through white noise on the
-# standardized inputs (models/README.md, session 11).
-SESSION="--session-normalization --augment-input-noise 1 --lr-schedule cosine"
+# standardized inputs (models/README.md, session 11), the eye cameras centred on the session's neutral hold
+# instead of its mean (every recording opens with one second of the face at rest, `--neutral-hold 1`):
+# the eyes' rest — gaze, vergence, lids — is then known, not guessed (models/README.md, session 22).
+SESSION="--session-normalization --session-reference eye_left eye_right --augment-input-noise 1 --lr-schedule cosine"
 # Narrow geometric augmentation (shift 2 % of the side, scale 3 %, 2°; it was 5 %, 10 % and 10°): on real frames
 # of unseen people it gains the tracking VAE 0.020 over four seeds, the baseline 0.001 (models/README.md,
 # session 18).

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import hmdtrack
 import numpy as np
+from hmdtrack.session import neutral_hold_end_ns
 
 ROLES = hmdtrack.ROLES
 
@@ -23,6 +24,7 @@ class FrameSet:
     timestamps: np.ndarray          # int64 [N], of each headset frame
     recording: np.ndarray           # int32 [N], index into `recordings`
     recordings: list[str]
+    neutral: np.ndarray             # bool [N]: of its session's neutral hold (metadata neutral_hold_end_ns)
 
     def __len__(self) -> int:
         return len(self.timestamps)
@@ -42,12 +44,14 @@ def match_groundtruth(frame_times: np.ndarray, truth_times: np.ndarray, toleranc
 def load_recordings(paths: list[str | Path], inputs: list[dict], z_dim: int = 256) -> FrameSet:
     """Every complete headset frame of each recording, with z where the recording has z.csv."""
     tensors = {r: [] for r in ROLES}
-    zs, real, times, rec_index = [], [], [], []
+    zs, real, times, rec_index, neutral = [], [], [], [], []
     for k, path in enumerate(paths):
         reader = hmdtrack.RecordingReader(str(path))
         domain = reader.info.domain
+        hold_end = neutral_hold_end_ns(reader.info, path)
         frames = list(hmdtrack.HeadsetFrames(str(path), inputs))
         t = np.array([f["timestamp"] for f in frames], np.int64)
+        neutral.append(t < hold_end if hold_end is not None else np.zeros(len(t), bool))
         z = np.full((len(frames), z_dim), np.nan, np.float32)
         if reader.has_groundtruth("z.csv"):
             cols, truth_t, truth = reader.read_groundtruth("z")
@@ -65,4 +69,5 @@ def load_recordings(paths: list[str | Path], inputs: list[dict], z_dim: int = 25
         times.append(t)
         rec_index.append(np.full(len(frames), k, np.int32))
     return FrameSet({r: np.concatenate(tensors[r]) for r in ROLES}, np.concatenate(zs), np.concatenate(real),
-                    np.concatenate(times), np.concatenate(rec_index), [str(p) for p in paths])
+                    np.concatenate(times), np.concatenate(rec_index), [str(p) for p in paths],
+                    np.concatenate(neutral))

@@ -170,23 +170,48 @@ def session_statistics(h: torch.Tensor, floor: float = SESSION_FLOOR) -> tuple[t
 
 
 def session_standardize(h: torch.Tensor, mean: torch.Tensor, square: torch.Tensor, frames: torch.Tensor,
-                        floor: float = SESSION_FLOOR) -> torch.Tensor:
-    """(h − m) / s with the statistics of the session's earlier frames and h itself: m and q the running
+                        floor: float = SESSION_FLOOR, reference: torch.Tensor | None = None,
+                        weight: torch.Tensor | None = None) -> torch.Tensor:
+    """(h − c) / s with the statistics of the session's earlier frames and h itself: m and q the running
     means of h and h² over the n earlier frames and this one, m = (n·mean + h) / (n + 1), q likewise from
-    `square`, s = sqrt(mean over pixels of max(q − m², 0) + floor²). h [N, 1, H, W]; mean and square
-    [1, 1, H, W] and frames (n) one element, every frame with the same earlier statistics — what the
-    deployed encoder computes (the runtime keeps mean, square and n; docs/model-package.md) — or each
-    frame with its own: [N, 1, H, W] and N elements."""
+    `square`, s = sqrt(mean over pixels of max(q − m², 0) + floor²); the centre c is m, or with a session
+    `reference` (the mean h of a neutral hold) c = m + w·(reference − m), `weight` w 1 once the session has
+    a reference and 0 before. h [N, 1, H, W]; mean, square (and reference) [1, 1, H, W] and frames (n, and
+    w) one element, every frame with the same earlier statistics — what the deployed encoder computes (the
+    runtime keeps mean, square, n and the reference; docs/model-package.md) — or each frame with its own:
+    [N, 1, H, W] and N elements."""
     n = frames.reshape(-1, 1, 1, 1)
     m = (n * mean + h) / (n + 1)
     q = (n * square + h * h) / (n + 1)
-    return (h - m) / session_spread(m, q, floor)
+    centre = m if reference is None else m + weight.reshape(-1, 1, 1, 1) * (reference - m)
+    return (h - centre) / session_spread(m, q, floor)
 
 
-def causal_session_standardize(h: torch.Tensor, floor: float = SESSION_FLOOR) -> torch.Tensor:
+def neutral_references(h: torch.Tensor, neutral: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each frame's session reference and its weight, as the runtime keeps them for one session h [N, 1, H, W]
+    in time order, `neutral` [N] marking the frames run during a neutral hold: the reference is the mean h of
+    the current hold's frames before this one (a hold that starts anew replaces it), its weight 1 once
+    there is one and 0 before. ([N, 1, H, W], [N])."""
+    reference, weight = torch.zeros_like(h), torch.zeros(len(h), dtype=h.dtype)
+    current, count, holding = torch.zeros_like(h[:1]), 0, False
+    for t in range(len(h)):
+        if count:
+            reference[t], weight[t] = current[0], 1.0
+        if bool(neutral[t]):
+            if not holding:
+                current, count = torch.zeros_like(h[:1]), 0
+            current = (count * current + h[t:t + 1]) / (count + 1)
+            count += 1
+        holding = bool(neutral[t])
+    return reference, weight
+
+
+def causal_session_standardize(h: torch.Tensor, floor: float = SESSION_FLOOR,
+                               neutral: torch.Tensor | None = None) -> torch.Tensor:
     """`session_standardize` of every frame of one session h [N, 1, H, W] in time order, each with the
     statistics of the frames up to it: what the runtime feeds the encoder frame after frame (in double,
-    as the runtime keeps them)."""
+    as the runtime keeps them). With `neutral` [N] (the frames run during a neutral hold) each frame is
+    centred on its session reference once it has one (`neutral_references`)."""
     x = h.double()
     earlier = torch.arange(len(x), dtype=x.dtype)  # n of each frame
 
@@ -194,7 +219,10 @@ def causal_session_standardize(h: torch.Tensor, floor: float = SESSION_FLOOR) ->
         sums = torch.cat([torch.zeros_like(v[:1]), torch.cumsum(v, dim=0)[:-1]])
         return sums / earlier.clamp(min=1).view(-1, 1, 1, 1)
 
-    return session_standardize(x, before(x), before(x * x), earlier, floor).to(h.dtype)
+    reference = weight = None
+    if neutral is not None:
+        reference, weight = neutral_references(x, torch.as_tensor(neutral, dtype=torch.bool))
+    return session_standardize(x, before(x), before(x * x), earlier, floor, reference, weight).to(h.dtype)
 
 
 class HeadsetEncoder(nn.Module):
@@ -236,13 +264,21 @@ class HeadsetEncoder(nn.Module):
     `encode_session`): the runtime keeps them (docs/model-package.md). One spread per camera, not one per
     pixel: a static pixel of a dark real frame holds only the camera's noise, which per-pixel spreads
     would raise to the moving edges' level. Measured in models/README.md (session 11).
+
+    With ``session_reference`` (roles; needs session normalization) those cameras' images are centred on
+    the session's *reference* instead of its mean: the mean h over a neutral hold, the wearer's face at
+    rest, looking straight ahead, for a moment (as an eye tracker's calibration asks). A centre at the mean
+    leaves the encoder blind to where the face rests in that session (models/README.md, session 14's
+    bound); the reference tells it. The spread stays the session's. Training centres each recording on
+    its hold's frames (FrameSet.neutral); the runtime on the hold the integrator marks, or the recording's
+    (`neutral_references`, docs/model-package.md).
     """
 
     def __init__(self, input_sizes: dict[str, tuple[int, int]] | None = None, base_width: int = 64,
                  latent_dim: int = 256, kernel_size: int = 4, highpass_sigma: float = 0.0,
                  contrast_sigma: float = 0.0, input_normalization: tuple[float, float] = (0.5, 0.5),
                  log_floor: float = LOG_FLOOR, session_normalization: bool = False,
-                 session_floor: float = SESSION_FLOOR):
+                 session_floor: float = SESSION_FLOOR, session_reference: tuple[str, ...] = ()):
         super().__init__()
         input_sizes = input_sizes or {role: (256, 256) for role in ROLES}
         if set(input_sizes) != set(ROLES):
@@ -258,6 +294,13 @@ class HeadsetEncoder(nn.Module):
         self.session_floor = float(session_floor)
         if not self.session_floor > 0:
             raise ValueError(f"session_floor must be positive, got {session_floor}")
+        unknown = sorted(set(session_reference) - set(ROLES))
+        if unknown:
+            raise ValueError(f"session_reference: unknown cameras {unknown}, expected some of {list(ROLES)}")
+        if session_reference and not self.session_normalization:
+            raise ValueError("session_reference needs session_normalization (it is the centre of the session's "
+                             "standardization)")
+        self.session_reference = tuple(r for r in ROLES if r in session_reference)
         if not self.log_floor > 0:
             raise ValueError(f"log_floor must be positive, got {log_floor}")
         self.input_normalization = (float(input_normalization[0]), float(input_normalization[1]))
@@ -362,22 +405,28 @@ class HeadsetEncoder(nn.Module):
         H = {"mouth": mouth, "eye_left": eye_left, "eye_right": eye_right}
         return self.encode_standardized({r: self.standardize(r, H[r], R) for r in ROLES})
 
-    def encode_session(self, H: dict[str, torch.Tensor], R: torch.Tensor | None = None):
+    def encode_session(self, H: dict[str, torch.Tensor], R: torch.Tensor | None = None,
+                       neutral: torch.Tensor | None = None):
         """(mu_y, log sigma_y) of one session's frames H (role -> [N, 1, H, W], in time order) as the
         runtime encodes them: with session normalization each frame standardized with the statistics of
-        the frames up to it (`causal_session_standardize`), otherwise by modality (R as in `forward`)."""
+        the frames up to it (`causal_session_standardize`; `neutral` [N]: the frames of a neutral hold, for
+        an encoder with a session reference), otherwise by modality (R as in `forward`)."""
         if not self.session_normalization:
             return self(*(H[r] for r in ROLES), R=R)
-        return self.encode_standardized(self.session_inputs(H))
+        return self.encode_standardized(self.session_inputs(H, neutral))
 
-    def session_inputs(self, H: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    def session_inputs(self, H: dict[str, torch.Tensor],
+                       neutral: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """One session's frames H (role -> [N, 1, H, W], in time order) as a session-normalized encoder's
-        branches take them: transformed, then each standardized with the statistics of the frames up to it."""
-        return {r: causal_session_standardize(self.input_transform(H[r], r), self.session_floor) for r in ROLES}
+        branches take them: transformed, then each standardized with the statistics of the frames up to it,
+        the referenced cameras centred on the session's reference once `neutral` [N] has given one."""
+        return {r: causal_session_standardize(self.input_transform(H[r], r), self.session_floor,
+                                              neutral if r in self.session_reference else None) for r in ROLES}
 
     def config(self) -> dict:
         return {"input_sizes": {r: list(s) for r, s in self.input_sizes.items()}, "base_width": self.base_width,
                 "latent_dim": self.latent_dim, "kernel_size": self.kernel_size, "highpass_sigma": self.highpass_sigma,
                 "contrast_sigma": self.contrast_sigma, "input_normalization": list(self.input_normalization),
                 "log_floor": self.log_floor, "session_normalization": self.session_normalization,
-                "session_floor": self.session_floor}
+                "session_floor": self.session_floor,
+                **({"session_reference": list(self.session_reference)} if self.session_reference else {})}

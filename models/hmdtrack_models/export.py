@@ -30,7 +30,8 @@ DEFAULT_NORMALIZATION = {"mean": 0.5, "std": 0.5}
 class SessionGraph(torch.nn.Module):
     """The deployed graph of a session-normalized encoder. Inputs: the three images, then per role the
     running means of the transformed image and of its square over the session's earlier frames
-    ([1, 1, H, W] each), then their number n ([1]); outputs: mu_y, log sigma_y, then each role's
+    ([1, 1, H, W] each), then their number n ([1]), then with a session reference each referenced role's
+    reference ([1, 1, H, W]) and its weight w ([1]); outputs: mu_y, log sigma_y, then each role's
     transformed image (what the runtime adds to its running means after the run). Every frame of a batch
     is standardized with the same earlier statistics and itself (encoder.session_standardize)."""
 
@@ -39,12 +40,23 @@ class SessionGraph(torch.nn.Module):
         self.encoder = encoder
 
     def forward(self, *tensors: torch.Tensor):
-        images, frames = dict(zip(ROLES, tensors[:3])), tensors[-1]
+        images, frames = dict(zip(ROLES, tensors[:3])), tensors[9]
         stats = {r: (tensors[3 + 2 * k], tensors[4 + 2 * k]) for k, r in enumerate(ROLES)}
+        referenced = self.encoder.session_reference
+        reference = dict(zip(referenced, tensors[10:10 + len(referenced)]))
+        weight = tensors[-1] if referenced else None
         h = {r: self.encoder.input_transform(images[r], r) for r in ROLES}
-        x = {r: session_standardize(h[r], *stats[r], frames, self.encoder.session_floor) for r in ROLES}
+        x = {r: session_standardize(h[r], *stats[r], frames, self.encoder.session_floor, reference.get(r),
+                                    weight if r in reference else None) for r in ROLES}
         mu, log_sigma = self.encoder.encode_standardized(x)
         return (mu, log_sigma, *(h[r] for r in ROLES))
+
+
+def session_block(encoder: HeadsetEncoder) -> dict | None:
+    """The manifest's `session` block of the encoder's graph (None: not session-normalized)."""
+    if not encoder.session_normalization:
+        return None
+    return package.session_names(list(ROLES), encoder.session_reference)
 
 
 def export_onnx(encoder: HeadsetEncoder, path: Path) -> None:
@@ -56,11 +68,15 @@ def export_onnx(encoder: HeadsetEncoder, path: Path) -> None:
     inputs, outputs = list(ROLES), [package.MU_OUTPUT, package.LOG_SIGMA_OUTPUT]
     batched = [*ROLES, *outputs]
     graph: torch.nn.Module = encoder
-    if encoder.session_normalization:
-        names = package.session_names(list(ROLES))
+    names = session_block(encoder)
+    if names is not None:
         dummy = (*dummy, *(torch.zeros(1, 1, *encoder.input_sizes[r]) for r in ROLES for _ in range(2)),
                  torch.zeros(1))
         inputs += [names["inputs"][r][k] for r in ROLES for k in ("mean", "square")] + [names["frames"]]
+        if "reference" in names:
+            referenced = names["reference"]["inputs"]
+            dummy = (*dummy, *(torch.zeros(1, 1, *encoder.input_sizes[r]) for r in referenced), torch.zeros(1))
+            inputs += [referenced[r] for r in referenced] + [names["reference"]["weight"]]
         outputs += [names["inputs"][r]["transformed"] for r in ROLES]
         batched += [names["inputs"][r]["transformed"] for r in ROLES]
         graph = SessionGraph(encoder)
@@ -71,10 +87,11 @@ def export_onnx(encoder: HeadsetEncoder, path: Path) -> None:
 
 
 def with_session_statistics(model: Path, feeds: list[dict], session: dict,
-                            image_names: dict[str, str]) -> list[dict]:
+                            image_names: dict[str, str], neutral: list[bool] | None = None) -> list[dict]:
     """Each feed of one session's frames (in order; role `r`'s image under `image_names[r]`) completed with
     the session statistics the runtime would feed with it: running means of each transformed image and
-    its square over the earlier frames, and their number — from the float graph's own transformed
+    its square over the earlier frames, and their number, and the session reference where the graph takes
+    one (`neutral`: which frames were run during a neutral hold) — from the float graph's own transformed
     outputs, frame after frame."""
     import onnxruntime
     from hmdtrack.session import SessionStatistics
@@ -84,9 +101,9 @@ def with_session_statistics(model: Path, feeds: list[dict], session: dict,
     graph = onnxruntime.InferenceSession(str(model), providers=["CPUExecutionProvider"])
     stats = SessionStatistics(session, {r: feeds[0][name].shape for r, name in image_names.items()})
     out = []
-    for feed in feeds:
+    for k, feed in enumerate(feeds):
         full = {**feed, **stats.feed()}
-        stats.add(graph.run(stats.outputs, full))
+        stats.add(graph.run(stats.outputs, full), neutral=bool(neutral[k]) if neutral is not None else False)
         out.append(full)
     return out
 
@@ -102,6 +119,7 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
     import hmdtrack
     import onnx
     import onnxruntime
+    from hmdtrack.session import neutral_hold_end_ns
     from onnxruntime.quantization import (
         CalibrationDataReader,
         CalibrationMethod,
@@ -117,11 +135,14 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
                              f"(the int8 encoder runs on real headset frames), got domain '{reader.info.domain}'")
     spec = [{"role": i["role"], "name": i["name"], "width": i["width"], "height": i["height"],
              **i["normalization"]} for i in inputs]
-    batches = []
+    batches, neutral = [], []
+    hold_end = neutral_hold_end_ns(reader.info, calibration_recording)
     for frame in hmdtrack.HeadsetFrames(str(calibration_recording), spec):
         batches.append({i["name"]: frame["inputs"][i["role"]][None, None] for i in inputs})
+        neutral.append(hold_end is not None and frame["timestamp"] < hold_end)
     if session is not None:
-        batches = with_session_statistics(float_model, batches, session, {i["role"]: i["name"] for i in inputs})
+        batches = with_session_statistics(float_model, batches, session, {i["role"]: i["name"] for i in inputs},
+                                          neutral)
     if len(batches) < 10:
         raise hmdtrack.Error(f"{calibration_recording}: {len(batches)} complete headset frames; int8 calibration "
                              f"needs at least 10")
@@ -215,7 +236,7 @@ def write_package(out: Path, encoder: HeadsetEncoder, A: np.ndarray, b: np.ndarr
     producer = {"tool": "hmdtrack_models.export", "torch": torch.__version__, "opset": OPSET,
                 "encoder": encoder.config()}
     int8_file = None
-    session = package.session_names(list(ROLES)) if encoder.session_normalization else None
+    session = session_block(encoder)
     if int8_calibration is not None:
         producer["int8"] = quantize_int8(out / package.ENCODER_FILE, out / INT8_FILE, inputs, int8_calibration,
                                          session=session)

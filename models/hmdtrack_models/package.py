@@ -23,13 +23,21 @@ LOG_SIGMA_OUTPUT = "log_sigma_y"
 SESSION_FRAMES_INPUT = "session_frames"
 
 
-def session_names(roles: list[str]) -> dict:
+SESSION_REFERENCE_WEIGHT_INPUT = "session_reference_weight"
+
+
+def session_names(roles: list[str], reference: tuple[str, ...] = ()) -> dict:
     """The manifest's `session` block of a session-normalized encoder whose images are fed under their
     roles' names (docs/model-package.md): per role the graph inputs of the image's running statistics
-    and the graph output of its transformed image; the input of the number of earlier frames."""
-    return {"frames": SESSION_FRAMES_INPUT,
-            "inputs": {role: {"mean": f"{role}_session_mean", "square": f"{role}_session_square",
-                              "transformed": f"{role}_transformed"} for role in roles}}
+    and the graph output of its transformed image; the input of the number of earlier frames; with
+    `reference` roles, the graph inputs of their session reference and of its weight."""
+    names = {"frames": SESSION_FRAMES_INPUT,
+             "inputs": {role: {"mean": f"{role}_session_mean", "square": f"{role}_session_square",
+                               "transformed": f"{role}_transformed"} for role in roles}}
+    if reference:
+        names["reference"] = {"weight": SESSION_REFERENCE_WEIGHT_INPUT,
+                              "inputs": {role: f"{role}_session_reference" for role in roles if role in reference}}
+    return names
 
 
 def sha256(path: Path) -> str:

@@ -92,6 +92,9 @@ class TrainConfig:
     augment_scale: float = AUGMENT_SCALE  # augmentation: scale in 1 ± this
     augment_rotation: float = AUGMENT_ROTATION_DEG  # augmentation: rotation in ± this many degrees
     session_normalization: bool = False  # HeadsetEncoder's: each recording standardized with its own statistics
+    # HeadsetEncoder's: these cameras centred on each session's neutral hold instead of its mean (models/README.md,
+    # session 22)
+    session_reference: list[str] = field(default_factory=list)
     augment_input_noise: float = 0.0  # augmentation: white noise, std ~ U(min, this), on each standardized input
     augment_input_noise_min: float = 0.0  # the least standard deviation of that noise
 
@@ -110,7 +113,8 @@ def build_model(config: TrainConfig) -> TrackingVAE:
     encoder = HeadsetEncoder(sizes, base_width=config.base_width, kernel_size=config.kernel_size,
                              highpass_sigma=config.highpass_sigma, contrast_sigma=config.contrast_sigma,
                              input_normalization=(NORMALIZATION["mean"], NORMALIZATION["std"]),
-                             log_floor=config.log_floor, session_normalization=config.session_normalization)
+                             log_floor=config.log_floor, session_normalization=config.session_normalization,
+                             session_reference=tuple(config.session_reference))
     pool = config.decoder_pool
     decoder = HeadsetDecoder({r: (h // max(1, pool), w // max(1, pool)) for r, (h, w) in sizes.items()},
                              base_width=config.decoder_width, kernel_size=4, start_side=config.decoder_start)
@@ -178,6 +182,12 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     if config.augment_input_noise > 0 and not config.session_normalization:
         raise ValueError("train: --augment-input-noise needs --session-normalization (the noise is in the units of "
                          "the session-standardized input)")
+    unknown = sorted(set(config.session_reference) - set(ROLES))
+    if unknown:
+        raise ValueError(f"train: --session-reference: unknown cameras {unknown}, expected some of {list(ROLES)}")
+    if config.session_reference and not config.session_normalization:
+        raise ValueError("train: --session-reference needs --session-normalization (the reference is the centre of "
+                         "the session's standardization)")
     if not 0 <= config.augment_input_noise_min <= config.augment_input_noise:
         raise ValueError(f"train: --augment-input-noise-min must be from 0 to --augment-input-noise "
                          f"({config.augment_input_noise:g}), got {config.augment_input_noise_min:g}")
@@ -381,8 +391,9 @@ def _measure_statistics(model: TrackingVAE, data: FrameSet, syn_idx, real_idx, c
 
 def _session_statistics(encoder: HeadsetEncoder, data: FrameSet) -> dict:
     """Each training recording's session statistics (encoder.session_statistics of its transformed frames, as
-    recorded: a recording is a session, and the headset's slip is what augmentation adds within it):
-    role -> (means [K, 1, H, W], spreads [K, 1, 1, 1]) for the K recordings."""
+    recorded: a recording is a session, and the headset's slip is what augmentation adds within it), the
+    cameras of the encoder's session reference centred on the mean of the recording's neutral hold instead:
+    role -> (centres [K, 1, H, W], spreads [K, 1, 1, 1]) for the K recordings."""
     out = {}
     for role in ROLES:
         means, spreads = [], []
@@ -396,6 +407,13 @@ def _session_statistics(encoder: HeadsetEncoder, data: FrameSet) -> dict:
                 h = torch.cat([encoder.input_transform(torch.from_numpy(data.inputs[role][idx[i:i + 1024]]), role)
                                for i in range(0, len(idx), 1024)])
                 mean, spread = session_statistics(h, encoder.session_floor)
+                if role in encoder.session_reference:
+                    held = torch.from_numpy(data.neutral[idx])
+                    if not held.any():
+                        raise ValueError(f"train: {data.recordings[k]}: no frame of a neutral hold (metadata "
+                                         f"neutral_hold_end_ns), which the session reference of {role} needs "
+                                         f"(hmdtrack simulate --neutral-hold; docs/recording-format.md)")
+                    mean = h[held].mean(dim=0, keepdim=True)
             means.append(mean)
             spreads.append(spread)
         out[role] = (torch.cat(means), torch.cat(spreads))

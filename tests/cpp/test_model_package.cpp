@@ -166,6 +166,41 @@ TEST(Manifest, SessionBlockRejections) {
   EXPECT_NE(parse_error([](std::string& s) { add_session(s, "[1]"); }).find("session"), std::string::npos);
 }
 
+// A session reference for the eyes (docs/model-package.md, "Session reference"), appended to kSession.
+std::string session_with_reference(const std::string& reference) {
+  std::string block = kSession;
+  block.pop_back();
+  return block + R"(, "reference": )" + reference + "}";
+}
+
+TEST(Manifest, SessionReference) {
+  const ModelManifest plain = parse_manifest(manifest(kZeros, kZeros, kZeros, [](std::string& s) { add_session(s, kSession); }),
+                                             "manifest.json");
+  EXPECT_FALSE(plain.session->referenced());
+  const ModelManifest m = parse_manifest(manifest(kZeros, kZeros, kZeros, [](std::string& s) {
+    add_session(s, session_with_reference(R"({"weight": "w", "inputs": {"eye_left": "l_ref", "eye_right": "r_ref"}})"));
+  }), "manifest.json");
+  ASSERT_TRUE(m.session->referenced());
+  EXPECT_EQ(m.session->reference_weight, "w");
+  EXPECT_EQ(m.session->reference[static_cast<std::size_t>(CameraRole::mouth)], "");
+  EXPECT_EQ(m.session->reference[static_cast<std::size_t>(CameraRole::eye_left)], "l_ref");
+  EXPECT_EQ(m.session->reference[static_cast<std::size_t>(CameraRole::eye_right)], "r_ref");
+  auto error = [](const std::string& reference) {
+    return parse_error([&](std::string& s) { add_session(s, session_with_reference(reference)); });
+  };
+  EXPECT_NE(error(R"({"weight": "w", "inputs": {"nose": "n_ref"}})").find("field 'session.reference.inputs.nose': not a headset camera"),
+            std::string::npos);
+  EXPECT_NE(error(R"({"weight": "w", "inputs": {"rig": "x"}})").find("not a headset camera"), std::string::npos);
+  EXPECT_NE(error(R"({"weight": "w", "inputs": {}})").find("field 'session.reference.inputs': expected the graph input"),
+            std::string::npos);
+  EXPECT_NE(error(R"({"weight": "l_mean", "inputs": {"eye_left": "l_ref"}})").find("field 'session.reference.weight'"),
+            std::string::npos);
+  EXPECT_NE(error(R"({"weight": "w", "inputs": {"eye_left": "w"}})").find("field 'session.reference.inputs.eye_left'"),
+            std::string::npos);
+  EXPECT_NE(error(R"({"inputs": {"eye_left": "l_ref"}})").find("field 'session.reference.weight': missing"), std::string::npos);
+  EXPECT_NE(error(R"({"weight": "w", "inputs": {"eye_left": {"x": 1}}})").find("session.reference.inputs"), std::string::npos);
+}
+
 TEST(Manifest, BadSha256Text) {
   try {
     parse_manifest(manifest("XYZ", kZeros, kZeros), "manifest.json");

@@ -9,8 +9,9 @@ import sys
 import time
 from pathlib import Path
 
-from . import Error, LiveTracker, onnxruntime_version, version
+from . import Error, LiveTracker, ModelPackage, RecordingReader, onnxruntime_version, version
 from .dispatch import results
+from .session import neutral_hold_end_ns
 
 PREVIEW_DIMS = 4  # z values shown per row by `run`
 
@@ -76,11 +77,25 @@ def _run(args: argparse.Namespace) -> int:
     if not tracker.model_trained:
         print(f"note: model '{tracker.model_name}' is an untrained model (random weights): z is not meaningful yet",
               file=sys.stderr)
+    referenced = ModelPackage.load(str(args.model)).session_reference
+    if referenced and args.recording and neutral_hold_end_ns(RecordingReader(str(args.recording)).info) is None:
+        print(f"note: model '{tracker.model_name}' centres {', '.join(referenced)} on a neutral hold, which this "
+              f"recording does not have (metadata neutral_hold_end_ns): they are centred on the session's mean, "
+              f"which the model was not trained for (docs/tracker.md, \"Neutral hold\")", file=sys.stderr)
+    if referenced and args.v4l2 and args.neutral_hold > 0:
+        print(f"hold a neutral face for {args.neutral_hold:g} s: relax it and look straight ahead", file=sys.stderr)
     started = time.perf_counter()
     last_line, count, latencies = started, 0, []
+    holding = bool(args.v4l2) and args.neutral_hold > 0
+    tracker.set_neutral_hold(holding)
     tracker.start()
     try:
         for result in results(tracker, 1.0):
+            if holding and time.perf_counter() - started >= args.neutral_hold:
+                holding = False
+                tracker.set_neutral_hold(False)
+                if referenced:
+                    print("neutral hold done", file=sys.stderr)
             count += 1
             latencies.append(result.latency_ns / 1e6)
             if not args.quiet:
@@ -119,7 +134,7 @@ def _dump_inputs(args: argparse.Namespace) -> None:
     TIMESTAMP_ROLE.npy: made by the same C++ sync and preprocessing the tracker runs."""
     import numpy as np
 
-    from . import HeadsetFrames, ModelPackage
+    from . import HeadsetFrames
 
     package = ModelPackage.load(str(args.model))
     out = Path(args.dump_inputs)
@@ -248,7 +263,7 @@ def _simulate(args: argparse.Namespace) -> int:
     config = SessionConfig(out=args.out, domain=args.domain, frames=args.frames, seed=args.seed,
                            identity=args.identity, slip_mm=args.slip_mm, slip_deg=args.slip_deg,
                            drop_rate=args.drop_rate, fps=args.fps, width=width, height=height, clean=args.clean,
-                           headset_light=tuple(args.headset_light),
+                           headset_light=tuple(args.headset_light), neutral_hold_s=args.neutral_hold,
                            workers=args.workers, progress=not args.quiet, rig=args.rig,
                            calibration_board=args.calibration_board, rig_width=rig_width, rig_height=rig_height)
     try:
@@ -295,6 +310,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--session-horizon", type=int, default=0, metavar="N",
                      help="a session-normalized model's statistics forget exponentially, each new frame weighing "
                           "1/(N+1) once N are in (0: every frame since the session began alike)")
+    run.add_argument("--neutral-hold", type=float, default=1.0, metavar="SECONDS",
+                     help="--v4l2: the first SECONDS are the wearer's neutral hold (face relaxed, looking straight "
+                          "ahead), the session reference of a model that has one (0: none; a --recording's own hold "
+                          "is in its metadata; docs/tracker.md)")
     run.add_argument("--quiet", action="store_true", help="no per-frame rows on stdout")
     run.set_defaults(func=_run)
 
@@ -314,6 +333,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--headset-light", nargs="+", default=[], metavar="CAMERA",
                      help="synthetic: these headset cameras (mouth, eye_left, eye_right) see the face lit by the "
                           "headset's LEDs instead of the rig's lights (docs/simulator.md)")
+    sim.add_argument("--neutral-hold", type=float, default=0.0, metavar="SECONDS",
+                     help="the session opens with the face held at rest (relaxed, looking straight ahead) this "
+                          "long: the reference a model with a session reference takes (docs/model-package.md)")
     sim.add_argument("--rig", type=int, nargs="?", const=8, default=0, metavar="N",
                      help="also record N capture-rig cameras (8 if N is left out, up to 40) around the head")
     sim.add_argument("--rig-size", default="1280x960", help="rig camera resolution WIDTHxHEIGHT")
@@ -393,6 +415,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--session-normalization", action="store_true",
                     help="standardize each image with its session's statistics (a recording's in training, the "
                          "frames so far at run time) instead of its modality's (models/README.md)")
+    tr.add_argument("--session-reference", nargs="+", metavar="CAMERA", choices=("mouth", "eye_left", "eye_right"),
+                    help="centre these cameras' images on their session's neutral hold (the face at rest, looking "
+                         "straight ahead) instead of its mean (needs --session-normalization and recordings with a "
+                         "hold: hmdtrack simulate --neutral-hold; models/README.md, session 22)")
     tr.add_argument("--augment-input-noise", type=float, metavar="K",
                     help="augmentation: add white noise of standard deviation drawn from [0, K] to each "
                          "session-standardized input (needs --session-normalization); the decoder reconstructs the "

@@ -7,18 +7,40 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import ROLES
+from . import ROLES, Error
+
+NEUTRAL_HOLD_END = "neutral_hold_end_ns"
+
+
+def neutral_hold_end_ns(info, recording="recording") -> int | None:
+    """The instant before which a recording's session holds the face neutral (its metadata's
+    `neutral_hold_end_ns`, docs/recording-format.md): frames stamped earlier are the session's neutral hold.
+    None without one. `info`: the recording's RecordingInfo."""
+    value = info.metadata.get(NEUTRAL_HOLD_END)
+    if value is None:
+        return None
+    try:
+        return int(value)
+    except ValueError:
+        raise Error(f"{recording}/hmdtrack.yaml: metadata '{NEUTRAL_HOLD_END}' must be an integer timestamp in "
+                    f"nanoseconds, got {value!r}") from None
 
 
 class SessionStatistics:
-    """One session's running means of each role's transformed image and of its square, and their number n.
-    `session`: the manifest's `session` block; `shapes`: role -> the image tensor's shape [1, 1, H, W]."""
+    """One session's running means of each role's transformed image and of its square, and their number n;
+    with a session reference (the manifest's `session.reference`) the referenced roles' reference, the mean
+    transformed image of the current neutral hold's frames. `session`: the manifest's `session` block;
+    `shapes`: role -> the image tensor's shape [1, 1, H, W]."""
 
     def __init__(self, session: dict, shapes: dict[str, tuple[int, ...]]):
         self.names = session
         self.n = 0
         self.mean = {r: np.zeros(shapes[r], np.float64) for r in ROLES}
         self.square = {r: np.zeros(shapes[r], np.float64) for r in ROLES}
+        self.referenced = list(session.get("reference", {}).get("inputs", {}))
+        self.reference = {r: np.zeros(shapes[r], np.float64) for r in self.referenced}
+        self.held = 0  # frames in the reference
+        self.holding = False
 
     @property
     def outputs(self) -> list[str]:
@@ -31,14 +53,26 @@ class SessionStatistics:
         for r in ROLES:
             out[self.names["inputs"][r]["mean"]] = self.mean[r].astype(np.float32)
             out[self.names["inputs"][r]["square"]] = self.square[r].astype(np.float32)
+        if self.referenced:
+            names = self.names["reference"]
+            for r in self.referenced:
+                out[names["inputs"][r]] = self.reference[r].astype(np.float32)
+            out[names["weight"]] = np.array([1.0 if self.held else 0.0], np.float32)
         return out
 
-    def add(self, transformed: list[np.ndarray]) -> None:
+    def add(self, transformed: list[np.ndarray], neutral: bool = False) -> None:
         """Adds the frame the graph just ran on (its `outputs`, in that order), with the weight the graph gave
-        it: m = (n·mean + h) / (n + 1), and likewise for h²."""
+        it: m = (n·mean + h) / (n + 1), and likewise for h²; a frame run during a neutral hold (`neutral`) to
+        the reference as well, a hold that starts anew replacing it."""
         n = self.n
         for r, h in zip(ROLES, transformed):
             h = h.astype(np.float64)
             self.mean[r] = (n * self.mean[r] + h) / (n + 1)
             self.square[r] = (n * self.square[r] + h * h) / (n + 1)
+            if neutral and r in self.reference:
+                k = self.held if self.holding else 0
+                self.reference[r] = (k * self.reference[r] + h) / (k + 1)
+        if neutral:
+            self.held = (self.held if self.holding else 0) + 1
+        self.holding = neutral
         self.n = n + 1

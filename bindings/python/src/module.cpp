@@ -280,6 +280,14 @@ NB_MODULE(_core, m) {
       .def_prop_ro("y_dim", [](const ModelPackage& p) { return p.manifest().y_dim; })
       .def_prop_ro("z_dim", [](const ModelPackage& p) { return p.manifest().z_dim; })
       .def_prop_ro("has_int8", [](const ModelPackage& p) { return p.manifest().encoder_int8.has_value(); })
+      .def_prop_ro("session_reference", [](const ModelPackage& p) {
+            std::vector<std::string> roles;
+            const auto& session = p.manifest().session;
+            for (CameraRole role : kHeadsetRoles) {
+              if (session && !session->reference[static_cast<size_t>(role)].empty()) roles.emplace_back(to_string(role));
+            }
+            return roles;
+          }, "the cameras centred on a session reference taken during a neutral hold (empty: none)")
       .def_prop_ro("inputs", [](const ModelPackage& p) {
         nb::list l;
         for (const auto& in : p.manifest().inputs) l.append(input_dict(in));
@@ -312,6 +320,12 @@ NB_MODULE(_core, m) {
       .def_prop_ro("session_frames", &Encoder::session_frames, "frames in the session's statistics")
       .def("reset_session", &Encoder::reset_session,
            "Forget the session's statistics: the next run() starts a new one. Not while another thread is in run().")
+      .def_prop_ro("session_referenced", &Encoder::session_referenced,
+                   "whether the package centres some cameras on a reference taken during a neutral hold")
+      .def_prop_rw("neutral_hold", &Encoder::neutral_hold, &Encoder::set_neutral_hold,
+                   "True while the wearer holds a neutral face: the frames run then are the session's reference "
+                   "(a package without a session reference ignores it)")
+      .def_prop_ro("reference_frames", &Encoder::reference_frames, "frames in the session's reference (0: none yet)")
       .def_prop_ro("provider", &Encoder::provider, "the execution provider in use (cpu after a fallback)")
       .def_prop_ro("fallback_reason", &Encoder::fallback_reason, "why the requested provider is not in use")
       .def("run", [](Encoder& e, Tensor mouth, Tensor eye_left, Tensor eye_right) {
@@ -650,6 +664,10 @@ NB_MODULE(_core, m) {
       .def_prop_ro("finished", &LiveTracker::finished)
       .def("reset_session", &LiveTracker::reset_session,
            "Start a new session of a session-normalized encoder with the next headset frame (a new wearer).")
+      .def("set_neutral_hold", &LiveTracker::set_neutral_hold, "holding"_a,
+           "Mark the headset frames encoded from now on as the wearer's neutral hold (True: during a calibration "
+           "prompt, face relaxed, looking straight ahead) or not (False): the session reference of a package that "
+           "has one.")
       .def_prop_ro("inference_cpu", [](const LiveTracker& t) -> std::optional<int> {
             const int cpu = t.inference_cpu();
             return cpu >= 0 ? std::optional<int>(cpu) : std::nullopt;

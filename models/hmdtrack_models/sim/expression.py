@@ -31,6 +31,16 @@ NAMES = tuple(PARAMETERS)
 INDEX = {name: i for i, name in enumerate(NAMES)}
 
 
+def neutral_state() -> np.ndarray:
+    """The face at rest, as a wearer holds it when a session's reference is taken (a calibration prompt:
+    relax, look straight ahead): every parameter 0 but lip stretch at 0.3, where the trajectories hold it
+    between talk spurts, and vergence at 0.3, their mean (`_simulate`)."""
+    s = np.zeros(len(NAMES))
+    s[INDEX["lip_stretch"]] = 0.3
+    s[INDEX["vergence"]] = 0.3
+    return s
+
+
 def smooth_noise(rng: np.random.Generator, frames: int, fps: float, timescale_s: float) -> np.ndarray:
     """Zero-mean, unit-variance noise low-passed by a Gaussian of `timescale_s`. Scaled by the filter's
     own gain, not by the sample's spread, so a short sequence is a piece of the same process."""

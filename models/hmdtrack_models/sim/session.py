@@ -16,7 +16,7 @@ from hmdtrack import ROLES
 from . import SIMULATOR_VERSION
 from .avatar import Z_DIM, AvatarCode
 from .cameras import apply_slip, draw_slip, headset_cameras
-from .expression import NAMES, sample_trajectory
+from .expression import NAMES, neutral_state, sample_trajectory
 from .identity import draw_identity
 from .render import CameraRenderer
 from .rig import BoardRenderer, BoardSpec, board_poses, head_poses, rig_cameras
@@ -40,6 +40,7 @@ class SessionConfig:
     height: int = 400
     clean: bool = False
     headset_light: tuple[str, ...] = ()  # synthetic: these headset cameras lit by the headset's LEDs
+    neutral_hold_s: float = 0.0       # the session opens with the face held at rest this long (its reference)
     workers: int = 0                  # 0: one per CPU
     progress: bool = True
     rig: int = 0                      # capture-rig cameras recorded beside the headset
@@ -77,6 +78,17 @@ class SessionConfig:
             raise ValueError(f"--headset-light: unknown cameras {unknown}, expected some of {list(ROLES)}")
         if self.headset_light and self.domain != "synthetic":
             raise ValueError("--headset-light is for the synthetic domain (the real one is lit by the headset)")
+        if not 0 <= self.neutral_hold_s < self.frames / self.fps:
+            raise ValueError(f"--neutral-hold must be within [0, {self.frames / self.fps:g}) s, the session's length; "
+                             f"got {self.neutral_hold_s:g}")
+        if self.neutral_hold_s and self.calibration_board:
+            raise ValueError("--neutral-hold is for face sessions, not --calibration-board ones")
+
+    @property
+    def neutral_frames(self) -> int:
+        """How many of the session's first frames hold the face at rest: those whose instant, i / fps, is
+        within the hold."""
+        return int(np.ceil(self.neutral_hold_s * self.fps - 1e-9))
 
     @property
     def artifacts(self) -> bool:
@@ -147,8 +159,11 @@ def _render_frame(job):
 
 
 def session_states(config: SessionConfig) -> np.ndarray:
-    """The session's expression state per frame [frames, 15]: its own stream of the seed."""
-    return sample_trajectory(config.frames, config.fps, np.random.default_rng([config.seed, 1]))
+    """The session's expression state per frame [frames, 15]: its own stream of the seed, the face at rest
+    over the neutral hold (the trajectory after it as without one)."""
+    states = sample_trajectory(config.frames, config.fps, np.random.default_rng([config.seed, 1]))
+    states[:config.neutral_frames] = neutral_state()
+    return states
 
 
 def session_slip(config: SessionConfig) -> np.ndarray:
@@ -208,6 +223,10 @@ def simulate(config: SessionConfig) -> Path:
     }
     if config.headset_light:
         metadata["headset_light"] = ",".join(r for r in ROLES if r in config.headset_light)
+    if config.neutral_frames:
+        # Frames stamped before this instant hold the face at rest: half a period after the hold's last
+        # frame, clear of the timestamps' jitter (150 µs; docs/recording-format.md, "neutral_hold_end_ns").
+        metadata["neutral_hold_end_ns"] = str(int(instants[config.neutral_frames - 1] + round(period / 2)))
     if config.rig:
         metadata["rig_cameras"] = str(config.rig)
         metadata["session"] = "calibration" if config.calibration_board else "face"

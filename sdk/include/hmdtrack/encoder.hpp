@@ -39,6 +39,13 @@ struct EncoderOptions {
 /// the statistics of the session's frames so far, which the Encoder keeps: run() feeds them to the graph
 /// and adds the frame to them. Runs must then come in the frames' order (any slots); reset_session()
 /// starts a new session.
+///
+/// A package with a session reference (`session.reference` in its manifest) centres some cameras on the
+/// wearer's face at rest instead of the session's mean: the frames run while set_neutral_hold(true) —
+/// the integrator's calibration prompt, "relax your face and look straight ahead", for about a second —
+/// are averaged into the session's reference, and every later frame is centred on it. Until a hold has
+/// given one, frames are centred on the session's mean, as without a reference; a new hold replaces the
+/// reference, reset_session() forgets it.
 class Encoder {
  public:
   Encoder(const ModelPackage& package, const EncoderOptions& options = {});
@@ -64,6 +71,14 @@ class Encoder {
   /// Frames run since the session began (0 for an encoder without session normalization); with a
   /// session horizon the statistics weigh at most that many of them.
   std::int64_t session_frames() const;
+  /// Whether the package centres some cameras on a session reference taken during a neutral hold.
+  bool session_referenced() const;
+  /// Marks the frames run from now on as a neutral hold (true) or not (false); for a package without a
+  /// session reference it changes nothing. Not during a run.
+  void set_neutral_hold(bool holding);
+  bool neutral_hold() const;
+  /// Frames in the session's reference (0: none yet, the referenced cameras are centred on the mean).
+  std::int64_t reference_frames() const;
   /// The execution provider the session runs on (cpu after a fallback).
   const std::string& provider() const;
   /// Why the requested provider is not the one used; empty when it is.

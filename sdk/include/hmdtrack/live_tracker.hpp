@@ -166,6 +166,12 @@ class LiveTracker {
   /// is standardized with no earlier frames' statistics — call it when the headset is put on, or given
   /// to another wearer. Any thread, any time; nothing for other encoders.
   void reset_session();
+  /// Marks the sets staged from now on as the wearer's neutral hold (true: during the integrator's
+  /// calibration prompt, "relax your face and look straight ahead") or not (false): a package with a session
+  /// reference centres its referenced cameras on the hold's mean (Encoder::set_neutral_hold). A set already
+  /// staged when it is called (at most two) is encoded as before. A replay source's recording marks its own
+  /// hold (FrameSource::neutral_hold_end) beside this. Any thread, any time.
+  void set_neutral_hold(bool holding);
   /// The CPU the inference thread was pinned to by start(), or kAnyCpu.
   int inference_cpu() const;
   const ModelManifest& manifest() const;

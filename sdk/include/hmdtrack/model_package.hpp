@@ -40,12 +40,17 @@ struct PackageFile {
 /// @brief The graph names through which a session-normalized encoder gets its session's statistics
 /// (docs/model-package.md, "Session normalization"): the encoder standardizes each frame's transformed
 /// image h with the running means of h and h² over the session's earlier frames, which the runtime feeds
-/// and updates from h after every run. Arrays are indexed by CameraRole.
+/// and updates from h after every run. With a session reference, the referenced cameras are centred on
+/// the mean h of the session's neutral hold instead of the running mean. Arrays are indexed by CameraRole.
 struct SessionIO {
   std::string frames;                      ///< input [1]: n, the number of earlier frames
   std::array<std::string, 3> mean;         ///< input [1, 1, H, W]: running mean of h
   std::array<std::string, 3> square;       ///< input [1, 1, H, W]: running mean of h²
   std::array<std::string, 3> transformed;  ///< output [N, 1, H, W]: this frame's h
+  std::array<std::string, 3> reference;    ///< input [1, 1, H, W]: the neutral hold's mean h; empty: not referenced
+  std::string reference_weight;            ///< input [1]: 1 once the session has a reference, else 0; empty: none
+
+  bool referenced() const { return !reference_weight.empty(); }
 };
 
 /// @brief What manifest.json says, after validation.

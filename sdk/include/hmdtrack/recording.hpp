@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <map>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -94,6 +95,12 @@ class RecordingReader {
   std::vector<CameraInfo> cameras_;
   std::vector<std::vector<FrameEntry>> frames_;
 };
+
+/// The instant before which the recording's session holds the wearer's face at rest (metadata
+/// `neutral_hold_end_ns`, docs/recording-format.md): its headset frames stamped earlier are the session's
+/// neutral hold, the reference of a model with a session reference. None without one; a value that is not
+/// an integer is an error naming the file and the key.
+std::optional<Timestamp> neutral_hold_end(const RecordingReader& reader);
 
 /// @brief Writes a recording. Cameras are declared first, then frames are appended in increasing
 /// timestamp order per camera; `close()` (or the destructor) finishes data.csv files. Refuses to

@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -49,6 +50,10 @@ class FrameSource {
   /// A finite source (a replay without loop) has delivered everything.
   virtual bool finished() const = 0;
   virtual SourceStats stats() const = 0;
+  /// The instant before which the source's session holds the wearer's face at rest (a recording's
+  /// `neutral_hold_end_ns`): its headset frames stamped earlier are a neutral hold. None: the integrator
+  /// marks holds itself (LiveTracker::set_neutral_hold).
+  virtual std::optional<Timestamp> neutral_hold_end() const { return std::nullopt; }
 };
 
 /// @brief How a recording is replayed.
@@ -82,6 +87,8 @@ class ReplaySource : public FrameSource {
   void stop() override;
   bool finished() const override;
   SourceStats stats() const override;
+  /// The recording's neutral hold (its first pass; a loop's later passes are stamped after it).
+  std::optional<Timestamp> neutral_hold_end() const override;
 
  private:
   struct Impl;

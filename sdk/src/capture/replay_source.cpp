@@ -43,6 +43,7 @@ struct ReplaySource::Impl {
   };
 
   RecordingReader reader;
+  std::optional<Timestamp> hold_end;  // the recording's neutral hold
   ReplayOptions options;
   std::vector<std::size_t> headset;  // recording camera index per role order
   std::vector<Entry> order;          // every headset frame, in timestamp order
@@ -57,7 +58,7 @@ struct ReplaySource::Impl {
   std::exception_ptr failure;
 
   Impl(const std::filesystem::path& root, const ReplayOptions& opts)
-      : reader(root), options(opts), pool(opts.pool_buffers, max_frame_bytes(reader)) {
+      : reader(root), hold_end(hmdtrack::neutral_hold_end(reader)), options(opts), pool(opts.pool_buffers, max_frame_bytes(reader)) {
     if (!(options.speed > 0)) throw Error("ReplaySource: speed must be above 0");
     for (CameraRole role : kHeadsetRoles) headset.push_back(reader.camera_for_role(role));
     double rate = 0;
@@ -148,6 +149,8 @@ ReplaySource::ReplaySource(const std::filesystem::path& recording, const ReplayO
     : impl_(std::make_unique<Impl>(recording, options)) {}
 
 ReplaySource::~ReplaySource() { stop(); }
+
+std::optional<Timestamp> ReplaySource::neutral_hold_end() const { return impl_->hold_end; }
 
 std::vector<SourceCamera> ReplaySource::cameras() const {
   std::vector<SourceCamera> out;

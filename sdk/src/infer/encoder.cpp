@@ -105,8 +105,10 @@ struct Encoder::Impl {
   Ort::MemoryInfo memory{nullptr};
   // Per slot, the tensors' buffers in the order the graph is called with. Inputs: the three images (by
   // role), then with session normalization each role's running mean and square of its transformed image
-  // (kMean + 2 role, kSquare + 2 role) and the number of earlier frames (kFrames). Outputs: mu_y, log
-  // sigma_y, then with session normalization each role's transformed image (kTransformed + role).
+  // (kMean + 2 role, kSquare + 2 role) and the number of earlier frames (kFrames), then with a session
+  // reference each referenced role's reference (reference_input[role]) and its weight (kFrames + 1 +
+  // referenced roles). Outputs: mu_y, log sigma_y, then with session normalization each role's transformed
+  // image (kTransformed + role).
   std::vector<std::vector<std::vector<float>>> inputs;
   std::vector<std::vector<std::vector<float>>> outputs;
   std::vector<std::string> input_names;
@@ -124,6 +126,13 @@ struct Encoder::Impl {
   int horizon = 0;
   std::int64_t frames = 0;
   std::array<std::vector<double>, 3> mean, square;
+  // The session reference: per referenced role the mean transformed image of the current neutral hold's
+  // `held` frames; `hold` what set_neutral_hold() last said, `holding` whether the last run was in a hold.
+  std::array<std::size_t, 3> reference_input{};  // 0: the role is not referenced
+  std::size_t reference_weight_input = 0;        // 0: no session reference
+  std::array<std::vector<double>, 3> reference;
+  std::int64_t held = 0;
+  bool hold = false, holding = false;
 
   static constexpr std::size_t kMean = 3, kSquare = 4, kFrames = 9, kTransformed = 2;
 
@@ -137,6 +146,11 @@ struct Encoder::Impl {
       std::copy(square[r].begin(), square[r].end(), in[kSquare + 2 * r].begin());
     }
     in[kFrames][0] = static_cast<float>(weight_of_past());
+    if (reference_weight_input == 0) return;
+    for (std::size_t r = 0; r < kHeadsetRoles.size(); ++r) {
+      if (reference_input[r] != 0) std::copy(reference[r].begin(), reference[r].end(), in[reference_input[r]].begin());
+    }
+    in[reference_weight_input][0] = held > 0 ? 1.0f : 0.0f;
   }
 
   /// n of the graph's m = (n·mean + h) / (n + 1): the earlier frames, or the horizon once it is reached.
@@ -155,6 +169,17 @@ struct Encoder::Impl {
       }
     }
     ++frames;
+    if (reference_weight_input != 0 && hold) {
+      if (!holding) held = 0;  // a hold that starts anew replaces the reference
+      const auto k = static_cast<double>(held);
+      for (std::size_t r = 0; r < kHeadsetRoles.size(); ++r) {
+        if (reference_input[r] == 0) continue;
+        const std::vector<float>& h = outputs[slot][kTransformed + r];
+        for (std::size_t p = 0; p < h.size(); ++p) reference[r][p] = (k * reference[r][p] + h[p]) / (k + 1.0);
+      }
+      ++held;
+    }
+    holding = hold;
   }
 };
 
@@ -209,6 +234,16 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
         want_in.push_back({m.session->square[r], {1, 1, in.height, in.width}});
       }
       want_in.push_back({m.session->frames, {1}});
+      if (m.session->referenced()) {
+        for (const ModelInput& in : m.inputs) {
+          const auto r = static_cast<std::size_t>(in.role);
+          if (m.session->reference[r].empty()) continue;
+          d.reference_input[r] = want_in.size();
+          want_in.push_back({m.session->reference[r], {1, 1, in.height, in.width}});
+        }
+        d.reference_weight_input = want_in.size();
+        want_in.push_back({m.session->reference_weight, {1}});
+      }
       for (const ModelInput& in : m.inputs) {
         want_out.push_back({m.session->transformed[static_cast<std::size_t>(in.role)], {-1, 1, in.height, in.width}});
       }
@@ -286,6 +321,7 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
         const auto r = static_cast<std::size_t>(in.role);
         d.mean[r].assign(static_cast<std::size_t>(in.width) * static_cast<std::size_t>(in.height), 0.0);
         d.square[r] = d.mean[r];
+        if (d.reference_input[r] != 0) d.reference[r] = d.mean[r];
       }
     }
     for (const std::string& n : d.input_names) d.input_name_ptrs.push_back(n.c_str());
@@ -340,8 +376,16 @@ void Encoder::reset_session() {
   for (std::size_t r = 0; r < kHeadsetRoles.size(); ++r) {
     std::fill(d.mean[r].begin(), d.mean[r].end(), 0.0);
     std::fill(d.square[r].begin(), d.square[r].end(), 0.0);
+    std::fill(d.reference[r].begin(), d.reference[r].end(), 0.0);
   }
+  d.held = 0;
+  d.holding = false;
 }
+
+bool Encoder::session_referenced() const { return impl_->reference_weight_input != 0; }
+void Encoder::set_neutral_hold(bool holding) { impl_->hold = holding; }
+bool Encoder::neutral_hold() const { return impl_->hold; }
+std::int64_t Encoder::reference_frames() const { return impl_->held; }
 
 Regressor::Regressor(std::vector<float> A, std::vector<float> b, int y_dim) : A_(std::move(A)), b_(std::move(b)), y_dim_(y_dim) {
   if (y_dim < 1 || A_.size() != b_.size() * static_cast<std::size_t>(y_dim)) {

@@ -58,6 +58,20 @@ SessionIO parse_session(const Fields& s, std::set<std::string> names) {
     io.square[i] = fresh(r, "square");
     io.transformed[i] = fresh(r, "transformed");
   }
+  if (s.has("reference")) {
+    Fields ref = s.map("reference");
+    io.reference_weight = fresh(ref, "weight");
+    const auto listed = ref.scalar_map("inputs");
+    if (listed.empty()) ref.fail("inputs", "expected the graph input of at least one camera's reference");
+    Fields inputs = ref.map("inputs");
+    for (const auto& [key, value] : listed) {
+      const std::optional<CameraRole> role = role_from_string(key);
+      if (!role || static_cast<std::size_t>(*role) >= kHeadsetRoles.size()) {
+        inputs.fail(key, "not a headset camera (expected mouth, eye_left or eye_right)");
+      }
+      io.reference[static_cast<std::size_t>(*role)] = fresh(inputs, key);
+    }
+  }
   return io;
 }
 

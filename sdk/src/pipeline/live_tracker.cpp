@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <future>
+#include <optional>
 #include <mutex>
 #include <thread>
 #include <vector>
@@ -163,8 +164,10 @@ struct LiveTracker::Impl {
     std::array<Timestamp, 3> frame_timestamps{};
     std::array<std::uint64_t, 3> frame_sequence{};
     std::array<std::int64_t, 3> skew_ns{};
+    bool neutral = false;  // encoded as a neutral hold's frame
   };
   std::array<Staged, kSlots> staged;
+  std::optional<Timestamp> source_hold_end;  // the source's own neutral hold (a recording's)
   // With EncoderOptions::spin (deterministic replay) the two stages hand slots over by watching the
   // queue for a while before sleeping, as ONNX Runtime's own threads spin between runs — when ONNX
   // Runtime's threads leave a core for it (a spinning stage beside an encoder on every core only
@@ -181,6 +184,7 @@ struct LiveTracker::Impl {
   std::thread inference;
   std::atomic<bool> finished{false};
   std::atomic<bool> new_session{false};  // reset_session(): the inference thread resets before its next run
+  std::atomic<bool> neutral_hold{false};  // set_neutral_hold(): the sets staged from now on are a hold's
   Placement placement;
   std::atomic<std::uint64_t> frames_in{0};
   mutable std::mutex failure_mutex;
@@ -222,6 +226,7 @@ struct LiveTracker::Impl {
         encoded(kSlots, DropPolicy::block),
         spin_ns(spins(opts.encoder) ? std::chrono::microseconds(500) : std::chrono::microseconds(0)),
         results(opts.result_queue, DropPolicy::drop_oldest) {
+    source_hold_end = source->neutral_hold_end();
     const ModelManifest& m = package.manifest();
     if (m.y_dim > LiveResult::kMaxCode || m.z_dim > LiveResult::kMaxCode) {
       throw Error("LiveTracker: the package's y or z has more than " + std::to_string(LiveResult::kMaxCode) + " values");
@@ -303,6 +308,7 @@ struct LiveTracker::Impl {
           continue;
         }
         if (new_session.exchange(false)) encoder.reset_session();
+        encoder.set_neutral_hold(staged[static_cast<std::size_t>(*slot)].neutral);
         const Timestamp t0 = monotonic_now();
         encoder.run(*slot);
         encoded.push({*slot, monotonic_now() - t0});
@@ -366,6 +372,7 @@ struct LiveTracker::Impl {
       if (role == CameraRole::mouth) st.host_capture_ns = fr.host_ns;
     }
     st.timestamp = set.timestamp;
+    st.neutral = neutral_hold.load() || (source_hold_end && set.timestamp < *source_hold_end);
     st.preprocess_ns = monotonic_now() - t0;
     ready_slots.push(slot);
   }
@@ -539,5 +546,6 @@ const ModelManifest& LiveTracker::manifest() const { return impl_->package.manif
 FrameSource& LiveTracker::source() { return *impl_->source; }
 
 void LiveTracker::reset_session() { impl_->new_session = true; }
+void LiveTracker::set_neutral_hold(bool holding) { impl_->neutral_hold = holding; }
 
 }  // namespace hmdtrack

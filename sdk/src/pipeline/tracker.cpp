@@ -3,6 +3,7 @@
 
 #include <chrono>
 #include <optional>
+#include <string>
 
 #include "hmdtrack/headset_frames.hpp"
 
@@ -15,12 +16,14 @@ struct Tracker::Impl {
   HeadsetFrameReader frames;
   TrackerStats stats;
   std::optional<std::chrono::steady_clock::time_point> started;
+  std::optional<Timestamp> neutral_hold_end;  // the recording's: its headset frames before it are the hold
 
   Impl(const std::filesystem::path& recording, const std::filesystem::path& model, const TrackerOptions& options)
       : package(ModelPackage::load(model)),
         encoder(package, options.encoder),
         regressor(package),
-        frames(recording, package.manifest().inputs, options.crops) {}
+        frames(recording, package.manifest().inputs, options.crops),
+        neutral_hold_end(hmdtrack::neutral_hold_end(frames.recording())) {}
 };
 
 Tracker::Tracker(const std::filesystem::path& recording, const std::filesystem::path& model, const TrackerOptions& options)
@@ -42,6 +45,7 @@ bool Tracker::next(TrackResult& out) {
       out.frame_index[r] = set.items[r].id;
       out.skew_ns[r] = set.skew_ns[r];
     }
+    d.encoder.set_neutral_hold(d.neutral_hold_end && set.timestamp < *d.neutral_hold_end);
     const auto e0 = std::chrono::steady_clock::now();
     d.encoder.run();
     d.stats.encode_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - e0).count();

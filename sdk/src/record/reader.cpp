@@ -3,6 +3,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include <algorithm>
+#include <charconv>
 #include <cstring>
 #include <set>
 
@@ -259,6 +260,20 @@ GroundTruthTable RecordingReader::read_groundtruth(const std::string& name) cons
   });
   if (table.columns.empty()) throw_at(source, 1, "expected a header '#timestamp [ns],NAME,...'");
   return table;
+}
+
+std::optional<Timestamp> neutral_hold_end(const RecordingReader& reader) {
+  const auto& metadata = reader.info().metadata;
+  const auto it = metadata.find("neutral_hold_end_ns");
+  if (it == metadata.end()) return std::nullopt;
+  const std::string& text = it->second;
+  Timestamp end = 0;
+  const auto [rest, error] = std::from_chars(text.data(), text.data() + text.size(), end);
+  if (text.empty() || error != std::errc() || rest != text.data() + text.size()) {
+    throw Error((reader.root() / "hmdtrack.yaml").string() + ": metadata 'neutral_hold_end_ns' must be an integer "
+                "timestamp in nanoseconds, got '" + text + "'");
+  }
+  return end;
 }
 
 }  // namespace hmdtrack
