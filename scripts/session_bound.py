@@ -22,8 +22,14 @@ facial parameter but those: z of the expression with them held at the training r
 that z's session mean, plus the training recordings' mean z (models/README.md, session 19: vergence,
 a turn of each eye by under a degree, which no encoder here has read).
 
+With --referenced NAME... it also prints the bound for an encoder whose session reference gives those facial
+parameters outright (a neutral hold: their values at rest are known, so the encoder reads them, not their
+deviations), the others read as deviations from the session's running mean plus the training recordings'
+mean — in expression space (the avatar map of the expression so read) beside the same figure with nothing
+referenced, to compare like with like (models/README.md, session 22: the eyes' parameters referenced).
+
   .venv/bin/python scripts/session_bound.py --train TRAIN_SYN... --recording EVAL... [--parameters]
-                                            [--unread vergence ...]
+                                            [--unread vergence ...] [--referenced gaze_yaw ...]
 """
 
 import argparse
@@ -75,6 +81,21 @@ def unread_bounds(expression: np.ndarray, held: np.ndarray, unread: list[str], o
     return bounds(avatar(expression), offset, warmup, read=avatar(blind))
 
 
+def referenced_bounds(expression: np.ndarray, held: np.ndarray, referenced: list[str], unread: list[str] = ()) -> dict:
+    """Causal r2, in expression space, of an encoder that reads the parameters `referenced` outright and every
+    other one as its deviation from the session's running mean plus `held` (the training recordings' mean
+    expression [P]), the parameters `unread` at `held`; beside it the same with nothing referenced."""
+    avatar = AvatarCode()
+    z = avatar(expression)
+    deviations = expression - running_mean(expression) + held
+    read = deviations.copy()
+    for name in referenced:
+        read[:, INDEX[name]] = expression[:, INDEX[name]]
+    for name in unread:
+        read[:, INDEX[name]] = deviations[:, INDEX[name]] = held[INDEX[name]]
+    return {"causal_referenced": r2(z, avatar(read)), "causal_expression_space": r2(z, avatar(deviations))}
+
+
 def parameter_r2(expression: np.ndarray, held: np.ndarray) -> dict:
     """r2 of z = avatar(s) against avatar(s with one parameter at `held`'s value, the rest exact), for each
     facial parameter: what not reading it costs z (1 − r2). expression [N, P], held [P]."""
@@ -90,15 +111,21 @@ def main() -> None:
                     help="also r2 with each facial parameter held at the training recordings' mean")
     ap.add_argument("--unread", nargs="+", default=[], metavar="NAME", choices=sorted(INDEX),
                     help="also the bound with these facial parameters unread (held at the training recordings' mean)")
+    ap.add_argument("--referenced", nargs="+", default=[], metavar="NAME", choices=sorted(INDEX),
+                    help="also the bound with these facial parameters given by a session reference (read outright)")
     args = ap.parse_args()
     offset = np.concatenate([ground_truth_z(p) for p in args.train]).mean(axis=0)
     report = {p: {k: round(v, 4) for k, v in bounds(ground_truth_z(p), offset, args.warmup).items()}
               for p in args.recording}
-    if args.parameters or args.unread:
+    if args.parameters or args.unread or args.referenced:
         held = np.concatenate([ground_truth(p, "expression") for p in args.train]).mean(axis=0)
         for p in args.recording:
             expression = ground_truth(p, "expression")
-            if args.unread:
+            if args.referenced:
+                unread = f"_{'_'.join(args.unread)}_unread" if args.unread else ""
+                ref = referenced_bounds(expression, held, args.referenced, args.unread)
+                report[p].update({f"{k}{unread}": round(v, 4) for k, v in ref.items()})
+            if args.unread and not args.referenced:
                 blind = unread_bounds(expression, held, args.unread, offset, args.warmup)
                 report[p].update({f"{k}_{'_'.join(args.unread)}_unread": round(v, 4) for k, v in blind.items()})
             if args.parameters:

@@ -5,6 +5,7 @@ timestamps matched by brute force, OpenCV's Python resize, onnxruntime-python, n
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import cv2
@@ -69,6 +70,12 @@ def run(recording: Path, model: Path) -> list[tuple[int, np.ndarray]]:
     # version and its square over the frames so far, fed with every frame and updated from its output.
     stats = manifest.get("session")
     sums = {r: (0.0, 0.0) for r in ROLES}
+    # With a session reference (docs/model-package.md): the referenced images are centred on the mean of the
+    # recording's neutral hold (the sets stamped before its metadata's neutral_hold_end_ns) once it has one.
+    referenced = stats.get("reference") if stats else None
+    hold = re.search(r'neutral_hold_end_ns:\s*"?(-?\d+)', (recording / "hmdtrack.yaml").read_text())
+    hold_end = int(hold.group(1)) if hold else None
+    held, reference = 0, {r: 0.0 for r in ROLES}
     out = []
     for n, s in enumerate(complete_sets(recording)):
         feed = {}
@@ -83,11 +90,20 @@ def run(recording: Path, model: Path) -> list[tuple[int, np.ndarray]]:
                 feed[names["square"]] = np.broadcast_to(sums[r][1] / max(n, 1), x[None, None].shape).astype(np.float32)
         if stats:
             feed[stats["frames"]] = np.array([n], np.float32)
+        if referenced:
+            for r, name in referenced["inputs"].items():
+                shape = feed[inputs[r]["name"]].shape
+                feed[name] = np.broadcast_to(reference[r] / max(held, 1), shape).astype(np.float32)
+            feed[referenced["weight"]] = np.array([1.0 if held else 0.0], np.float32)
         wanted = [manifest["encoder"]["outputs"]["mu"]] + ([stats["inputs"][r]["transformed"] for r in ROLES]
                                                            if stats else [])
         mu, *transformed = session.run(wanted, feed)
+        neutral = hold_end is not None and s["mouth"][0] < hold_end
         for r, h in zip(ROLES, transformed):
             h = h.astype(np.float64)
             sums[r] = (sums[r][0] + h, sums[r][1] + h * h)
+            if neutral:
+                reference[r] = reference[r] + h
+        held += neutral
         out.append((s["mouth"][0], A @ mu[0].astype(np.float64) + b))
     return out

@@ -131,9 +131,16 @@ def test_the_runtime_centres_on_the_recordings_hold_as_pytorch_does(held, refere
         held_mu = model.encoder.encode_session(H, neutral=torch.from_numpy(data.neutral))[0].numpy()
         plain_mu = model.encoder.encode_session(H)[0].numpy()
     assert np.abs(held_mu[6:] - plain_mu[6:]).max() > 1e-3  # the reference matters
-    # The replay Tracker takes the hold from the recording's metadata.
-    got = np.stack([r.y for r in hmdtrack.Tracker(str(real), str(package))])
+    # The replay Tracker takes the hold from the recording's metadata; so does the independent Python pipeline
+    # of tests/python/reference.py (its own reading of the recording, the manifest and the rule).
+    import reference
+
+    results = list(hmdtrack.Tracker(str(real), str(package)))
+    got = np.stack([r.y for r in results])
     assert np.abs(got - held_mu).max() <= 1e-4
+    independent = reference.run(real, package)
+    assert [t for t, _ in independent] == [r.timestamp for r in results]
+    assert np.abs(np.stack([z for _, z in independent]) - np.stack([r.z for r in results])).max() <= 1e-4
     # The Encoder: the hold marked by hand; unmarked, centred on the session's mean; a reset forgets the reference.
     p = hmdtrack.ModelPackage.load(str(package))
     encoder = hmdtrack.Encoder(p, intra_op_threads=1)

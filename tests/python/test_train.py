@@ -782,3 +782,26 @@ def test_session_bound_with_a_parameter_unread_is_the_bound_of_an_encoder_blind_
     z_blind = AvatarCode()(s_blind)
     expected = 1.0 - np.mean(((z_blind - z_blind.mean(axis=0) + offset - z) ** 2).mean(axis=0) / z.var(axis=0))
     assert blind["whole"] == pytest.approx(expected, rel=1e-9)
+
+
+def test_session_bound_with_referenced_parameters_reads_them_outright(real_recording):
+    from hmdtrack_models.sim.avatar import AvatarCode
+    from hmdtrack_models.sim.expression import INDEX, NAMES
+
+    bound = script("session_bound")
+    s = bound.ground_truth(str(real_recording), "expression")
+    held = s.mean(axis=0) + 0.02
+    nothing = bound.referenced_bounds(s, held, [])
+    assert nothing["causal_referenced"] == nothing["causal_expression_space"] < 1.0
+    # Every parameter referenced: the expression itself, so z itself.
+    assert bound.referenced_bounds(s, held, list(NAMES))["causal_referenced"] == pytest.approx(1.0)
+    # The gaze referenced: better than reading its deviations, and by hand.
+    gaze = bound.referenced_bounds(s, held, ["gaze_yaw", "gaze_pitch"])
+    assert gaze["causal_referenced"] > nothing["causal_referenced"]
+    read = s - bound.running_mean(s) + held
+    read[:, [INDEX["gaze_yaw"], INDEX["gaze_pitch"]]] = s[:, [INDEX["gaze_yaw"], INDEX["gaze_pitch"]]]
+    z = AvatarCode()(s)
+    assert gaze["causal_referenced"] == pytest.approx(bound.r2(z, AvatarCode()(read)), rel=1e-12)
+    # Unread parameters stay at the held mean in both figures.
+    blind = bound.referenced_bounds(s, held, ["gaze_yaw"], unread=["jaw_open"])
+    assert blind["causal_referenced"] < bound.referenced_bounds(s, held, ["gaze_yaw"])["causal_referenced"]
