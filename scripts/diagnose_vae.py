@@ -105,7 +105,8 @@ def diagnose(args: argparse.Namespace) -> None:
         frames = load_recordings([path], config.inputs())
         with torch.no_grad():  # as the runtime encodes a session (with session normalization: causally)
             mu, _ = model.encoder.encode_session({r: torch.from_numpy(frames.inputs[r]) for r in ROLES},
-                                                 R=torch.full((len(frames),), float(real)))
+                                                 R=torch.full((len(frames),), float(real)),
+                                                 neutral=torch.from_numpy(frames.neutral))
         return frames, mu.double().numpy()
 
     def expression(path: str, frames) -> np.ndarray:

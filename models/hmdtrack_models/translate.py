@@ -41,7 +41,8 @@ def translate(checkpoint: str | Path, recording: str | Path, out: str | Path, fr
     enc = model.encoder
     with torch.no_grad():
         if enc.session_normalization:  # the recording is one session: every frame is encoded, as at run time
-            session = enc.session_inputs({r: torch.from_numpy(data.inputs[r]) for r in ROLES})
+            session = enc.session_inputs({r: torch.from_numpy(data.inputs[r]) for r in ROLES},
+                                         torch.from_numpy(data.neutral))  # the recording's neutral hold
             shown = {r: x[torch.from_numpy(pick)] for r, x in session.items()}  # D's units too
             mu, _ = enc.encode_standardized(shown)
         else:

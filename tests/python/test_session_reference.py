@@ -273,3 +273,26 @@ def test_run_says_when_a_referenced_model_replays_a_recording_without_a_hold(hel
     with_hold = run(real)
     assert with_hold.returncode == 0, with_hold.stderr
     assert "neutral hold" not in with_hold.stderr
+
+
+def test_translate_and_the_diagnosis_encode_a_referenced_session_with_its_hold(held, referenced, tmp_path):
+    import cv2
+    from hmdtrack_models import translate as translation
+
+    real, _ = held
+    ckpt, _ = referenced
+    calls = []
+    model, _, _ = load_checkpoint(ckpt)
+    original = type(model.encoder).session_inputs
+
+    def spy(self, H, neutral=None):
+        calls.append(neutral)
+        return original(self, H, neutral)
+
+    type(model.encoder).session_inputs = spy
+    try:
+        grid = translation.translate(ckpt, real, tmp_path / "grid.png", frames=2)
+    finally:
+        type(model.encoder).session_inputs = original
+    assert cv2.imread(str(grid), cv2.IMREAD_GRAYSCALE) is not None
+    assert len(calls) == 1 and calls[0] is not None and int(calls[0].sum()) == 5  # the recording's hold
