@@ -9,7 +9,6 @@ from pathlib import Path
 
 import hmdtrack
 import numpy as np
-from hmdtrack.session import neutral_hold_end_ns
 
 ROLES = hmdtrack.ROLES
 
@@ -48,7 +47,7 @@ def load_recordings(paths: list[str | Path], inputs: list[dict], z_dim: int = 25
     for k, path in enumerate(paths):
         reader = hmdtrack.RecordingReader(str(path))
         domain = reader.info.domain
-        hold_end = neutral_hold_end_ns(reader.info, path)
+        hold_end = reader.neutral_hold_end
         frames = list(hmdtrack.HeadsetFrames(str(path), inputs))
         t = np.array([f["timestamp"] for f in frames], np.int64)
         neutral.append(t < hold_end if hold_end is not None else np.zeros(len(t), bool))

@@ -119,7 +119,6 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
     import hmdtrack
     import onnx
     import onnxruntime
-    from hmdtrack.session import neutral_hold_end_ns
     from onnxruntime.quantization import (
         CalibrationDataReader,
         CalibrationMethod,
@@ -136,7 +135,7 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
     spec = [{"role": i["role"], "name": i["name"], "width": i["width"], "height": i["height"],
              **i["normalization"]} for i in inputs]
     batches, neutral = [], []
-    hold_end = neutral_hold_end_ns(reader.info, calibration_recording)
+    hold_end = reader.neutral_hold_end
     for frame in hmdtrack.HeadsetFrames(str(calibration_recording), spec):
         batches.append({i["name"]: frame["inputs"][i["role"]][None, None] for i in inputs})
         neutral.append(hold_end is not None and frame["timestamp"] < hold_end)

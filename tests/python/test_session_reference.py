@@ -66,6 +66,7 @@ def test_the_simulator_holds_the_face_at_rest_then_follows_the_trajectory_as_wit
     assert t[4] < end < t[5]  # between the hold's last instant and the next,
     assert min(end - t[4], t[5] - end) > 100 * 150_000  # far from both beside the timestamps' jitter (150 µs)
     assert "neutral_hold_end_ns" not in a.info.metadata
+    assert b.neutral_hold_end == end and a.neutral_hold_end is None  # the C++ reader's reading of the key
     frames = load_recordings([str(hold)], TrainConfig(input_size=32).inputs())
     assert frames.neutral.sum() == 5 and frames.neutral[:5].all()  # drops aside, the first five frames
     with pytest.raises(ValueError, match=r"--neutral-hold must be within \[0, 2.4\) s"):

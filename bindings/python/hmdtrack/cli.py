@@ -11,7 +11,6 @@ from pathlib import Path
 
 from . import Error, LiveTracker, ModelPackage, RecordingReader, onnxruntime_version, version
 from .dispatch import results
-from .session import neutral_hold_end_ns
 
 PREVIEW_DIMS = 4  # z values shown per row by `run`
 
@@ -78,7 +77,7 @@ def _run(args: argparse.Namespace) -> int:
         print(f"note: model '{tracker.model_name}' is an untrained model (random weights): z is not meaningful yet",
               file=sys.stderr)
     referenced = ModelPackage.load(str(args.model)).session_reference
-    if referenced and args.recording and neutral_hold_end_ns(RecordingReader(str(args.recording)).info) is None:
+    if referenced and args.recording and RecordingReader(str(args.recording)).neutral_hold_end is None:
         print(f"note: model '{tracker.model_name}' centres {', '.join(referenced)} on a neutral hold, which this "
               f"recording does not have (metadata neutral_hold_end_ns): they are centred on the session's mean, "
               f"which the model was not trained for (docs/tracker.md, \"Neutral hold\")", file=sys.stderr)

@@ -7,23 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import ROLES, Error
-
-NEUTRAL_HOLD_END = "neutral_hold_end_ns"
-
-
-def neutral_hold_end_ns(info, recording="recording") -> int | None:
-    """The instant before which a recording's session holds the face neutral (its metadata's
-    `neutral_hold_end_ns`, docs/recording-format.md): frames stamped earlier are the session's neutral hold.
-    None without one. `info`: the recording's RecordingInfo."""
-    value = info.metadata.get(NEUTRAL_HOLD_END)
-    if value is None:
-        return None
-    try:
-        return int(value)
-    except ValueError:
-        raise Error(f"{recording}/hmdtrack.yaml: metadata '{NEUTRAL_HOLD_END}' must be an integer timestamp in "
-                    f"nanoseconds, got {value!r}") from None
+from . import ROLES
 
 
 class SessionStatistics:

@@ -220,6 +220,9 @@ NB_MODULE(_core, m) {
       .def_prop_ro("root", &RecordingReader::root)
       .def_prop_ro("info", &RecordingReader::info)
       .def_prop_ro("cameras", &RecordingReader::cameras)
+      .def_prop_ro("neutral_hold_end", [](const RecordingReader& r) { return neutral_hold_end(r); },
+                   "the instant (ns) before which the session holds the face at rest (metadata neutral_hold_end_ns), "
+                   "or None")
       .def("camera_for_role", [](const RecordingReader& r, const std::string& role) { return r.camera_for_role(role_arg(role)); }, "role"_a)
       .def("frame_count", [](const RecordingReader& r, std::size_t cam) { return r.frames(cam).size(); }, "camera"_a)
       .def("timestamps", [](const RecordingReader& r, std::size_t cam) {
