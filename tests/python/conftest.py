@@ -33,3 +33,15 @@ def copy_tree(src: Path, dst: Path) -> Path:
 
     shutil.copytree(src, dst)
     return dst
+
+
+def package_with_manifest(package: Path, dst: Path, change) -> Path:
+    """A copy of a model package at `dst` whose manifest.json `change` (a function of the parsed manifest)
+    has edited in place."""
+    import json
+
+    pkg = copy_tree(package, dst)
+    manifest = json.loads((pkg / "manifest.json").read_text())
+    change(manifest)
+    (pkg / "manifest.json").write_text(json.dumps(manifest))
+    return pkg

@@ -13,7 +13,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import hmdtrack  # noqa: E402
-from conftest import copy_tree  # noqa: E402
+from conftest import copy_tree, package_with_manifest  # noqa: E402
 from hmdtrack_models.data import load_recordings  # noqa: E402
 from hmdtrack_models.encoder import (  # noqa: E402
     causal_session_standardize,
@@ -257,11 +257,7 @@ def test_manifest_session_block_is_checked(tmp_path, real_recording, synthetic_r
     good = export_checkpoint(ckpt, tmp_path / "pkg", "session")
 
     def broken(name, change):
-        pkg = copy_tree(good, tmp_path / name)
-        manifest = json.loads((pkg / "manifest.json").read_text())
-        change(manifest)
-        (pkg / "manifest.json").write_text(json.dumps(manifest))
-        return pkg
+        return package_with_manifest(good, tmp_path / name, change)
 
     dup = broken("dup", lambda m: m["session"]["inputs"]["mouth"].update(square="mouth_session_mean"))
     with pytest.raises(hmdtrack.Error, match=r"session\.inputs\.mouth\.square.*distinct"):

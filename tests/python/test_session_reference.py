@@ -15,7 +15,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import hmdtrack  # noqa: E402
-from conftest import copy_tree  # noqa: E402
+from conftest import copy_tree, package_with_manifest  # noqa: E402
 from hmdtrack.session import SessionStatistics  # noqa: E402
 from hmdtrack_models.data import load_recordings  # noqa: E402
 from hmdtrack_models.encoder import causal_session_standardize, neutral_references, session_spread  # noqa: E402
@@ -237,11 +237,7 @@ def test_manifest_reference_block_is_checked(referenced, tmp_path):
     _, good = referenced
 
     def broken(name, change):
-        pkg = copy_tree(good, tmp_path / name)
-        manifest = json.loads((pkg / "manifest.json").read_text())
-        change(manifest)
-        (pkg / "manifest.json").write_text(json.dumps(manifest))
-        return pkg
+        return package_with_manifest(good, tmp_path / name, change)
 
     nose = broken("nose", lambda m: m["session"]["reference"]["inputs"].update(nose="nose_reference"))
     with pytest.raises(hmdtrack.Error, match=r"session\.reference\.inputs\.nose.*not a headset camera"):
