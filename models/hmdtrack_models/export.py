@@ -139,6 +139,10 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
     for frame in hmdtrack.HeadsetFrames(str(calibration_recording), spec):
         batches.append({i["name"]: frame["inputs"][i["role"]][None, None] for i in inputs})
         neutral.append(hold_end is not None and frame["timestamp"] < hold_end)
+    if session is not None and session.get("reference") and not any(neutral):
+        print(f"hmdtrack export: warning: {calibration_recording} has no neutral hold (metadata neutral_hold_end_ns): "
+              f"the int8 encoder's ranges are measured with its referenced cameras centred on the session's mean, "
+              f"not as the runtime centres them after a hold", file=sys.stderr)
     if session is not None:
         batches = with_session_statistics(float_model, batches, session, {i["role"]: i["name"] for i in inputs},
                                           neutral)
@@ -148,8 +152,8 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
     pick = np.linspace(0, len(batches) - 1, min(frames, len(batches))).round().astype(int)
     # Ranges are measured on every other picked frame; the frames between judge them: the calibration
     # whose int8 mu_y stays nearest the float encoder's there is kept (its relative RMS error), chosen
-    # without any labelled frame. Which is nearest depends on the encoder: with the shipped default, min-max
-    # and the 99.999th percentile (0.068, 0.066), the 99.99th clipping too much (0.125; session 21).
+    # without any labelled frame. Which is nearest depends on the encoder: with session 22's default, min-max
+    # and the 99.999th percentile (0.059, 0.058), the 99.99th clipping too much (0.103; its manifest).
     fit, judge = pick[0::2], pick[1::2]
     floating = onnxruntime.InferenceSession(str(float_model), providers=["CPUExecutionProvider"])
     mu_name = floating.get_outputs()[0].name

@@ -71,9 +71,10 @@ def run(recording: Path, model: Path) -> list[tuple[int, np.ndarray]]:
     stats = manifest.get("session")
     sums = {r: (0.0, 0.0) for r in ROLES}
     # With a session reference (docs/model-package.md): the referenced images are centred on the mean of the
-    # recording's neutral hold (the sets stamped before its metadata's neutral_hold_end_ns) once it has one.
+    # recording's neutral hold so far (the sets stamped before its metadata's neutral_hold_end_ns: one hold, at
+    # the recording's start) once it has a frame.
     referenced = stats.get("reference") if stats else None
-    hold = re.search(r'neutral_hold_end_ns:\s*"?(-?\d+)', (recording / "hmdtrack.yaml").read_text())
+    hold = re.search(r'^\s+neutral_hold_end_ns: "(-?\d+)"$', (recording / "hmdtrack.yaml").read_text(), re.MULTILINE)
     hold_end = int(hold.group(1)) if hold else None
     held, reference = 0, {r: 0.0 for r in ROLES}
     out = []

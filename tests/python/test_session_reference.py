@@ -251,7 +251,8 @@ def test_manifest_reference_block_is_checked(referenced, tmp_path):
     # A graph that takes references, its manifest without the block: refused when opened.
     without = broken("without", lambda m: m["session"].pop("reference"))
     with pytest.raises(hmdtrack.Error, match=r"the encoder has 13 inputs, manifest.json's 'inputs' and 'session' "
-                                             r"list 10"):
+                                             r"list 10; not in the manifest: eye_left_session_reference, "
+                                             r"eye_right_session_reference, session_reference_weight$"):
         hmdtrack.Encoder(hmdtrack.ModelPackage.load(str(without)))
 
 
@@ -270,6 +271,9 @@ def test_run_says_when_a_referenced_model_replays_a_recording_without_a_hold(hel
     with_hold = run(real)
     assert with_hold.returncode == 0, with_hold.stderr
     assert "neutral hold" not in with_hold.stderr
+    negative = subprocess.run([sys.executable, "-m", "hmdtrack", "run", "--recording", str(real), "--model",
+                               str(package), "--neutral-hold", "-1"], capture_output=True, text=True)
+    assert negative.returncode == 2 and "--neutral-hold must not be negative, got -1" in negative.stderr
 
 
 def test_translate_and_the_diagnosis_encode_a_referenced_session_with_its_hold(held, referenced, tmp_path):
@@ -293,3 +297,55 @@ def test_translate_and_the_diagnosis_encode_a_referenced_session_with_its_hold(h
         type(model.encoder).session_inputs = original
     assert cv2.imread(str(grid), cv2.IMREAD_GRAYSCALE) is not None
     assert len(calls) == 1 and calls[0] is not None and int(calls[0].sum()) == 5  # the recording's hold
+
+
+def test_a_new_hold_replaces_the_reference_and_a_reset_forgets_it_in_every_runtime(held, referenced):
+    import onnxruntime
+
+    real, _ = held
+    ckpt, package = referenced
+    model, config, _ = load_checkpoint(ckpt)
+    data = load_recordings([str(real)], config.inputs())
+    n = len(data)
+    mask = np.zeros(n, bool)
+    mask[[1, 2, 6, 7, 8, 15]] = True  # three holds, the last of one frame
+    H = {r: torch.from_numpy(data.inputs[r]) for r in ROLES}
+    with torch.no_grad():
+        want = model.encoder.encode_session(H, neutral=torch.from_numpy(mask))[0].numpy()
+        once = model.encoder.encode_session(H, neutral=torch.from_numpy(mask & (np.arange(n) < 3)))[0].numpy()
+    assert np.abs(want[9:] - once[9:]).max() > 1e-3  # the second hold changed the reference
+    frames = [tuple(data.inputs[r][i, 0] for r in ROLES) for i in range(n)]
+    encoder = hmdtrack.Encoder(hmdtrack.ModelPackage.load(str(package)), intra_op_threads=1)
+    got = []
+    for i, f in enumerate(frames):
+        encoder.neutral_hold = bool(mask[i])
+        got.append(encoder.run(*f)[0])
+    assert encoder.reference_frames == 1  # the last hold's
+    assert np.abs(np.stack(got) - want).max() <= 1e-4
+    manifest = json.loads((package / "manifest.json").read_text())
+    graph = onnxruntime.InferenceSession(str(package / "encoder.onnx"), providers=["CPUExecutionProvider"])
+    stats = SessionStatistics(manifest["session"], {r: (1, 1, *data.inputs[r].shape[2:]) for r in ROLES})
+    mus = []
+    for i in range(n):
+        run = graph.run(["mu_y", *stats.outputs], {**{r: data.inputs[r][i:i + 1] for r in ROLES}, **stats.feed()})
+        stats.add(run[1:], neutral=bool(mask[i]))
+        mus.append(run[0][0])
+    assert np.abs(np.stack(mus) - want).max() <= 1e-4
+    # A reset in the middle of a hold: the frames after it are a new session that opens with a hold.
+    k = 7
+    with torch.no_grad():
+        fresh = model.encoder.encode_session({r: H[r][k:] for r in ROLES}, neutral=torch.from_numpy(mask[k:]))[0]
+    encoder = hmdtrack.Encoder(hmdtrack.ModelPackage.load(str(package)), intra_op_threads=1)
+    after = []
+    for i, f in enumerate(frames):
+        encoder.neutral_hold = bool(mask[i])
+        if i == k:
+            encoder.reset_session()
+            assert encoder.reference_frames == 0 and encoder.neutral_hold  # the hold flag is the integrator's
+        out = encoder.run(*f)[0]
+        if i >= k:
+            after.append(out)
+    assert np.abs(np.stack(after) - fresh.numpy()).max() <= 1e-4
+    # A manifest whose reference block is null is one without it.
+    null = SessionStatistics({**manifest["session"], "reference": None}, {r: (1, 1, 4, 4) for r in ROLES})
+    assert null.referenced == []

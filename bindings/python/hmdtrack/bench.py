@@ -163,7 +163,7 @@ def _python_peer(recording: str, model: str, threads: int) -> Callable[[float], 
             feed[spec["name"]] = x[None, None]
         mu, *transformed = session.run(outputs, {**feed, **stats.feed()} if stats else feed)
         if stats:
-            stats.add(transformed)
+            stats.add(transformed)  # no neutral hold: the peer times the work, a hold adds none to a frame's
         return A @ mu[0] + b
 
     for frames in images[:10]:

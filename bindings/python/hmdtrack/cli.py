@@ -46,6 +46,9 @@ def _run(args: argparse.Namespace) -> int:
               "inference_cpu": args.inference_cpu, "session_horizon": args.session_horizon,
               "csv": None if args.out is None else str(args.out),
               "calibration": None if args.calibration is None else str(args.calibration)}
+    if args.neutral_hold < 0:
+        print(f"hmdtrack run: --neutral-hold must not be negative, got {args.neutral_hold:g}", file=sys.stderr)
+        return 2
     if (args.recording is None) == (not args.v4l2):
         print("hmdtrack run: give --recording DIR or --v4l2 ROLE=DEVICE ...", file=sys.stderr)
         return 2
@@ -83,18 +86,27 @@ def _run(args: argparse.Namespace) -> int:
               f"which the model was not trained for (docs/tracker.md, \"Neutral hold\")", file=sys.stderr)
     if referenced and args.v4l2 and args.neutral_hold > 0:
         print(f"hold a neutral face for {args.neutral_hold:g} s: relax it and look straight ahead", file=sys.stderr)
+    elif referenced and args.v4l2:
+        print(f"note: model '{tracker.model_name}' centres {', '.join(referenced)} on a neutral hold and "
+              f"--neutral-hold is 0: they are centred on the session's mean, which the model was not trained for",
+              file=sys.stderr)
     started = time.perf_counter()
     last_line, count, latencies = started, 0, []
-    holding = bool(args.v4l2) and args.neutral_hold > 0
+    # The hold lasts --neutral-hold seconds from the first headset frame encoded (cameras may take a while to
+    # start): every set staged until then is the hold's.
+    holding, hold_started, held = bool(args.v4l2) and args.neutral_hold > 0, None, 0
     tracker.set_neutral_hold(holding)
     tracker.start()
     try:
         for result in results(tracker, 1.0):
-            if holding and time.perf_counter() - started >= args.neutral_hold:
-                holding = False
-                tracker.set_neutral_hold(False)
-                if referenced:
-                    print("neutral hold done", file=sys.stderr)
+            if holding:
+                hold_started = hold_started or time.perf_counter()
+                held += 1
+                if time.perf_counter() - hold_started >= args.neutral_hold:
+                    holding = False
+                    tracker.set_neutral_hold(False)
+                    if referenced:
+                        print(f"neutral hold done ({held} headset frames)", file=sys.stderr)
             count += 1
             latencies.append(result.latency_ns / 1e6)
             if not args.quiet:

@@ -21,7 +21,7 @@ class SessionStatistics:
         self.n = 0
         self.mean = {r: np.zeros(shapes[r], np.float64) for r in ROLES}
         self.square = {r: np.zeros(shapes[r], np.float64) for r in ROLES}
-        self.referenced = list(session.get("reference", {}).get("inputs", {}))
+        self.referenced = list((session.get("reference") or {}).get("inputs", {}))
         self.reference = {r: np.zeros(shapes[r], np.float64) for r in self.referenced}
         self.held = 0  # frames in the reference
         self.holding = False

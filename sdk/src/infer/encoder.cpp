@@ -274,7 +274,19 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
     };
     const std::size_t n_inputs = d.session.GetInputCount();
     if (n_inputs != want_in.size()) {
-      d.fail("the encoder has " + std::to_string(n_inputs) + " inputs, " + listed + " list " + std::to_string(want_in.size()));
+      std::string unlisted;  // the graph's inputs the manifest does not name, or those it names the graph lacks
+      Ort::AllocatorWithDefaultOptions names;
+      std::vector<std::string> graph_inputs;
+      for (std::size_t i = 0; i < n_inputs; ++i) graph_inputs.emplace_back(d.session.GetInputNameAllocated(i, names).get());
+      for (const std::string& g : graph_inputs) {
+        if (std::none_of(want_in.begin(), want_in.end(), [&](const Tensor& t) { return t.name == g; })) unlisted += (unlisted.empty() ? "" : ", ") + g;
+      }
+      std::string missing;
+      for (const Tensor& t : want_in) {
+        if (std::find(graph_inputs.begin(), graph_inputs.end(), t.name) == graph_inputs.end()) missing += (missing.empty() ? "" : ", ") + t.name;
+      }
+      d.fail("the encoder has " + std::to_string(n_inputs) + " inputs, " + listed + " list " + std::to_string(want_in.size()) +
+             (unlisted.empty() ? "" : "; not in the manifest: " + unlisted) + (missing.empty() ? "" : "; not in the graph: " + missing));
     }
     Ort::AllocatorWithDefaultOptions allocator;
     for (std::size_t i = 0; i < n_inputs; ++i) {
