@@ -272,28 +272,27 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
                shape_string(want));
       }
     };
-    const std::size_t n_inputs = d.session.GetInputCount();
-    if (n_inputs != want_in.size()) {
-      std::string unlisted;  // the graph's inputs the manifest does not name, or those it names the graph lacks
-      Ort::AllocatorWithDefaultOptions names;
-      std::vector<std::string> graph_inputs;
-      for (std::size_t i = 0; i < n_inputs; ++i) graph_inputs.emplace_back(d.session.GetInputNameAllocated(i, names).get());
+    Ort::AllocatorWithDefaultOptions allocator;
+    std::vector<std::string> graph_inputs;
+    for (std::size_t i = 0; i < d.session.GetInputCount(); ++i) graph_inputs.emplace_back(d.session.GetInputNameAllocated(i, allocator).get());
+    auto wanted = [&want_in](const std::string& name) {
+      return std::find_if(want_in.begin(), want_in.end(), [&](const Tensor& t) { return t.name == name; });
+    };
+    if (graph_inputs.size() != want_in.size()) {
+      std::string unlisted, missing;  // the graph's inputs the manifest does not name; those it names the graph lacks
       for (const std::string& g : graph_inputs) {
-        if (std::none_of(want_in.begin(), want_in.end(), [&](const Tensor& t) { return t.name == g; })) unlisted += (unlisted.empty() ? "" : ", ") + g;
+        if (wanted(g) == want_in.end()) unlisted += (unlisted.empty() ? "" : ", ") + g;
       }
-      std::string missing;
       for (const Tensor& t : want_in) {
         if (std::find(graph_inputs.begin(), graph_inputs.end(), t.name) == graph_inputs.end()) missing += (missing.empty() ? "" : ", ") + t.name;
       }
-      d.fail("the encoder has " + std::to_string(n_inputs) + " inputs, " + listed + " list " + std::to_string(want_in.size()) +
+      d.fail("the encoder has " + std::to_string(graph_inputs.size()) + " inputs, " + listed + " list " + std::to_string(want_in.size()) +
              (unlisted.empty() ? "" : "; not in the manifest: " + unlisted) + (missing.empty() ? "" : "; not in the graph: " + missing));
     }
-    Ort::AllocatorWithDefaultOptions allocator;
-    for (std::size_t i = 0; i < n_inputs; ++i) {
-      const std::string name = d.session.GetInputNameAllocated(i, allocator).get();
-      auto it = std::find_if(want_in.begin(), want_in.end(), [&](const Tensor& t) { return t.name == name; });
-      if (it == want_in.end()) d.fail("graph input '" + name + "' is not in " + listed);
-      check("graph input", name, d.session.GetInputTypeInfo(i), it->shape, false);
+    for (std::size_t i = 0; i < graph_inputs.size(); ++i) {
+      const auto it = wanted(graph_inputs[i]);
+      if (it == want_in.end()) d.fail("graph input '" + graph_inputs[i] + "' is not in " + listed);
+      check("graph input", graph_inputs[i], d.session.GetInputTypeInfo(i), it->shape, false);
     }
     std::vector<std::string> outputs;
     for (std::size_t i = 0; i < d.session.GetOutputCount(); ++i) outputs.emplace_back(d.session.GetOutputNameAllocated(i, allocator).get());
