@@ -133,6 +133,10 @@ struct Encoder::Impl {
   std::array<std::vector<double>, 3> reference;
   std::int64_t held = 0;
   bool hold = false, holding = false;
+  // The reference changes only during a hold: each slot's inputs are rewritten only when it has changed
+  // since that slot was last fed (`reference_version` counts the changes; per slot, the one it holds).
+  std::uint64_t reference_version = 0;
+  std::vector<std::uint64_t> reference_fed;
 
   static constexpr std::size_t kMean = 3, kSquare = 4, kFrames = 9, kTransformed = 2;
 
@@ -147,8 +151,11 @@ struct Encoder::Impl {
     }
     in[kFrames][0] = static_cast<float>(weight_of_past());
     if (reference_weight_input == 0) return;
-    for (std::size_t r = 0; r < kHeadsetRoles.size(); ++r) {
-      if (reference_input[r] != 0) std::copy(reference[r].begin(), reference[r].end(), in[reference_input[r]].begin());
+    if (reference_fed[slot] != reference_version) {
+      for (std::size_t r = 0; r < kHeadsetRoles.size(); ++r) {
+        if (reference_input[r] != 0) std::copy(reference[r].begin(), reference[r].end(), in[reference_input[r]].begin());
+      }
+      reference_fed[slot] = reference_version;
     }
     in[reference_weight_input][0] = held > 0 ? 1.0f : 0.0f;
   }
@@ -178,6 +185,7 @@ struct Encoder::Impl {
         for (std::size_t p = 0; p < h.size(); ++p) reference[r][p] = (k * reference[r][p] + h[p]) / (k + 1.0);
       }
       ++held;
+      ++reference_version;
     }
     holding = hold;
   }
@@ -308,6 +316,7 @@ Encoder::Encoder(const ModelPackage& package, const EncoderOptions& options) : i
     if (options.slots < 1) throw Error("EncoderOptions: slots must be at least 1");
     const auto slots = static_cast<std::size_t>(options.slots);
     d.inputs.resize(slots);
+    d.reference_fed.assign(slots, 0);  // version 0: the zero reference the buffers start with
     d.input_values.resize(slots);
     d.outputs.resize(slots);
     d.output_values.resize(slots);
@@ -391,6 +400,7 @@ void Encoder::reset_session() {
   }
   d.held = 0;
   d.holding = false;
+  ++d.reference_version;
 }
 
 bool Encoder::session_referenced() const { return impl_->reference_weight_input != 0; }
