@@ -260,6 +260,11 @@ def test_run_says_when_a_referenced_model_replays_a_recording_without_a_hold(hel
     real, _ = held
     _, package = referenced
     assert hmdtrack.ModelPackage.load(str(package)).session_reference == EYES
+    # What `run` asks the tracker it made, not the package and recording once more.
+    live = hmdtrack.LiveTracker.replay(str(real), str(package))
+    assert live.session_reference == EYES
+    assert live.source_neutral_hold_end == hmdtrack.RecordingReader(str(real)).neutral_hold_end is not None
+    assert hmdtrack.LiveTracker.replay(str(real_recording), str(package)).source_neutral_hold_end is None
 
     def run(recording):
         return subprocess.run([sys.executable, "-m", "hmdtrack", "run", "--recording", str(recording), "--model",

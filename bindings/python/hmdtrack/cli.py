@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import Error, LiveTracker, ModelPackage, RecordingReader, onnxruntime_version, version
+from . import Error, LiveTracker, ModelPackage, onnxruntime_version, version
 from .dispatch import results
 
 PREVIEW_DIMS = 4  # z values shown per row by `run`
@@ -79,8 +79,8 @@ def _run(args: argparse.Namespace) -> int:
     if not tracker.model_trained:
         print(f"note: model '{tracker.model_name}' is an untrained model (random weights): z is not meaningful yet",
               file=sys.stderr)
-    referenced = ModelPackage.load(str(args.model)).session_reference
-    if referenced and args.recording and RecordingReader(str(args.recording)).neutral_hold_end is None:
+    referenced = tracker.session_reference
+    if referenced and args.recording and tracker.source_neutral_hold_end is None:
         print(f"note: model '{tracker.model_name}' centres {', '.join(referenced)} on a neutral hold, which this "
               f"recording does not have (metadata neutral_hold_end_ns): they are centred on the session's mean, "
               f"which the model was not trained for (docs/tracker.md, \"Neutral hold\")", file=sys.stderr)

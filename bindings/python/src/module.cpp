@@ -97,6 +97,15 @@ nb::dict sync_stats_dict(const SyncStats& s) {
   return d;
 }
 
+/// The cameras a package centres on a session reference taken during a neutral hold (empty: none).
+std::vector<std::string> session_reference(const ModelManifest& m) {
+  std::vector<std::string> roles;
+  for (CameraRole role : kHeadsetRoles) {
+    if (m.session && !m.session->reference[static_cast<size_t>(role)].empty()) roles.emplace_back(to_string(role));
+  }
+  return roles;
+}
+
 nb::dict input_dict(const ModelInput& in) {
   nb::dict d;
   d["role"] = std::string(to_string(in.role));
@@ -283,14 +292,8 @@ NB_MODULE(_core, m) {
       .def_prop_ro("y_dim", [](const ModelPackage& p) { return p.manifest().y_dim; })
       .def_prop_ro("z_dim", [](const ModelPackage& p) { return p.manifest().z_dim; })
       .def_prop_ro("has_int8", [](const ModelPackage& p) { return p.manifest().encoder_int8.has_value(); })
-      .def_prop_ro("session_reference", [](const ModelPackage& p) {
-            std::vector<std::string> roles;
-            const auto& session = p.manifest().session;
-            for (CameraRole role : kHeadsetRoles) {
-              if (session && !session->reference[static_cast<size_t>(role)].empty()) roles.emplace_back(to_string(role));
-            }
-            return roles;
-          }, "the cameras centred on a session reference taken during a neutral hold (empty: none)")
+      .def_prop_ro("session_reference", [](const ModelPackage& p) { return session_reference(p.manifest()); },
+                   "the cameras centred on a session reference taken during a neutral hold (empty: none)")
       .def_prop_ro("inputs", [](const ModelPackage& p) {
         nb::list l;
         for (const auto& in : p.manifest().inputs) l.append(input_dict(in));
@@ -713,5 +716,10 @@ NB_MODULE(_core, m) {
         return d;
       })
       .def_prop_ro("model_name", [](const LiveTracker& t) { return t.manifest().name; })
-      .def_prop_ro("model_trained", [](const LiveTracker& t) { return t.manifest().trained; });
+      .def_prop_ro("model_trained", [](const LiveTracker& t) { return t.manifest().trained; })
+      .def_prop_ro("session_reference", [](const LiveTracker& t) { return session_reference(t.manifest()); },
+                   "the cameras its model centres on a session reference taken during a neutral hold (empty: none)")
+      .def_prop_ro("source_neutral_hold_end", [](LiveTracker& t) { return t.source().neutral_hold_end(); },
+                   "the instant (ns) before which its source's own session holds the face at rest (a replayed "
+                   "recording's metadata neutral_hold_end_ns), or None");
 }
