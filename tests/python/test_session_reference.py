@@ -281,7 +281,7 @@ def test_run_says_when_a_referenced_model_replays_a_recording_without_a_hold(hel
     assert negative.returncode == 2 and "--neutral-hold must not be negative, got -1" in negative.stderr
 
 
-def test_translate_and_the_diagnosis_encode_a_referenced_session_with_its_hold(held, referenced, tmp_path):
+def test_translate_encodes_a_referenced_session_with_its_hold(held, referenced, tmp_path):
     import cv2
     from hmdtrack_models import translate as translation
 

@@ -21,10 +21,15 @@ class SessionStatistics:
         self.n = 0
         self.mean = {r: np.zeros(shapes[r], np.float64) for r in ROLES}
         self.square = {r: np.zeros(shapes[r], np.float64) for r in ROLES}
-        self.referenced = list((session.get("reference") or {}).get("inputs", {}))
-        self.reference = {r: np.zeros(shapes[r], np.float64) for r in self.referenced}
+        referenced = (session.get("reference") or {}).get("inputs", {})
+        self.reference = {r: np.zeros(shapes[r], np.float64) for r in referenced}
         self.held = 0  # frames in the reference
         self.holding = False
+
+    @property
+    def referenced(self) -> list[str]:
+        """The roles centred on the session reference."""
+        return list(self.reference)
 
     @property
     def outputs(self) -> list[str]:
@@ -37,9 +42,9 @@ class SessionStatistics:
         for r in ROLES:
             out[self.names["inputs"][r]["mean"]] = self.mean[r].astype(np.float32)
             out[self.names["inputs"][r]["square"]] = self.square[r].astype(np.float32)
-        if self.referenced:
+        if self.reference:
             names = self.names["reference"]
-            for r in self.referenced:
+            for r in self.reference:
                 out[names["inputs"][r]] = self.reference[r].astype(np.float32)
             out[names["weight"]] = np.array([1.0 if self.held else 0.0], np.float32)
         return out
