@@ -35,6 +35,18 @@ def copy_tree(src: Path, dst: Path) -> Path:
     return dst
 
 
+def without_hold(recording: Path, dst: Path) -> Path:
+    """A copy of a recording at `dst` that has no neutral hold: its metadata `neutral_hold_end_ns` taken out
+    (the frames are as they were, the face at rest in the first ones)."""
+    rec = copy_tree(recording, dst)
+    yaml = rec / "hmdtrack.yaml"
+    lines = yaml.read_text().splitlines(keepends=True)
+    kept = [line for line in lines if not line.lstrip().startswith("neutral_hold_end_ns:")]
+    assert len(kept) == len(lines) - 1, f"{yaml}: no neutral_hold_end_ns to take out"
+    yaml.write_text("".join(kept))
+    return rec
+
+
 def package_with_manifest(package: Path, dst: Path, change) -> Path:
     """A copy of a model package at `dst` whose manifest.json `change` (a function of the parsed manifest)
     has edited in place."""

@@ -33,6 +33,21 @@ def test_run_prints_one_row_per_headset_frame_and_a_summary(real_recording, defa
     assert [int(r.split()[0]) for r in rows] == [s["mouth"][0] for s in sets]
     assert "frames in: 172  headset frames out: 52  dropped: 16" in p.stdout
     assert "untrained model" not in p.stderr  # the bundled model is trained
+    # ... and runs as it was trained: its eye cameras centred on the recording's neutral hold (its first 0.2 s).
+    assert hmdtrack.RecordingReader(str(real_recording)).neutral_hold_end == 1_000_194_444_445
+    assert p.stderr.startswith("neutral hold: the recording's, until 1000194444445 ns")
+
+
+def test_run_stops_quietly_when_its_reader_goes_away(real_recording, default_model):
+    # `hmdtrack run ... | head`: the looping replay writes until the pipe is closed, then exits as a pipeline's
+    # tool does (128 + SIGPIPE), with no traceback, the tracker stopped.
+    p = subprocess.Popen([sys.executable, "-m", "hmdtrack", "run", "--recording", str(real_recording), "--model",
+                          str(default_model), "--loop"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert " z[0:4]= " in p.stdout.readline()
+    p.stdout.close()
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 141, err
+    assert "Traceback" not in err and "error" not in err
 
 
 def test_run_says_when_the_model_is_untrained(tmp_path, real_recording):

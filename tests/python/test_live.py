@@ -152,19 +152,22 @@ def test_frames_pushed_from_numpy_give_the_replay_trackers_z(real_recording, def
     import sys
 
     reader = hmdtrack.RecordingReader(str(real_recording))
-    expected = list(hmdtrack.Tracker(str(real_recording), str(default_model)))[:12]
+    expected = list(hmdtrack.Tracker(str(real_recording), str(default_model)))[:24]  # the hold and after
     cams = [{"role": c.role, "width": str(c.width), "height": str(c.height), "rate_hz": str(c.rate_hz)}
             for c in reader.cameras]
+    hold_end = reader.neutral_hold_end  # the replay tracker takes the recording's hold; pushed, it is told
+    assert hold_end is not None and expected[0].timestamp < hold_end < expected[-1].timestamp
     live = hmdtrack.LiveTracker.push_source(cams, str(default_model), realtime=False)
     live.start()
-    images = []
+    images, got = [], []
     for r in expected:  # each headset frame's three images, at their own timestamps
+        live.set_neutral_hold(r.timestamp < hold_end)  # applies to the sets staged after it: one set at a time
         for k, role in enumerate(hmdtrack.ROLES):
             cam = reader.camera_for_role(role)
             image = reader.read_image(cam, int(r.frame_index[k]))
             images.append(image)
             assert live.push(role, image, int(r.frame_timestamps[k]), copy=copy)
-    got = [live.next(5.0) for _ in expected]
+        got.append(live.next(5.0))
     live.stop()
     assert [g.timestamp for g in got] == [r.timestamp for r in expected]
     np.testing.assert_allclose(np.stack([g.z for g in got]), np.stack([r.z for r in expected]), atol=1e-6)

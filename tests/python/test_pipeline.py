@@ -79,7 +79,9 @@ def test_headset_frames_are_what_the_encoder_is_fed(real_recording, default_mode
     results = list(hmdtrack.Tracker(str(real_recording), str(default_model)))
     assert [f["timestamp"] for f in frames] == [r.timestamp for r in results]
     encoder = hmdtrack.Encoder(package)
-    for f, r in zip(frames[:5], results[:5]):
+    hold_end = hmdtrack.RecordingReader(str(real_recording)).neutral_hold_end  # the tracker takes the hold
+    for f, r in zip(frames, results):
+        encoder.neutral_hold = f["timestamp"] < hold_end
         x = f["inputs"]
         assert x["mouth"].shape == (64, 64) and x["mouth"].dtype == np.float32
         mu, _ = encoder.run(x["mouth"], x["eye_left"], x["eye_right"])

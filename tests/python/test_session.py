@@ -48,8 +48,13 @@ def frames_of(recording, package):
     return frames, {r: torch.from_numpy(np.stack([f["inputs"][r] for f in frames])[:, None]) for r in hmdtrack.ROLES}
 
 
-def run_all(encoder, frames) -> np.ndarray:
-    return np.array([encoder.run(*(f["inputs"][r] for r in hmdtrack.ROLES))[0] for f in frames])
+def run_all(encoder, frames, hold_end: int | None = None) -> np.ndarray:
+    """mu_y of each frame, in order; the frames before `hold_end` (ns) marked as the session's neutral hold."""
+    ys = []
+    for f in frames:
+        encoder.neutral_hold = hold_end is not None and f["timestamp"] < hold_end
+        ys.append(encoder.run(*(f["inputs"][r] for r in hmdtrack.ROLES))[0])
+    return np.array(ys)
 
 
 def test_session_standardization_against_a_hand_computation():
@@ -387,7 +392,8 @@ def test_session_horizon_reaches_every_tracker_and_the_cli(tmp_path, real_record
 
     p = hmdtrack.ModelPackage.load(str(default_model))
     frames, _ = frames_of(real_recording, p)
-    want = run_all(hmdtrack.Encoder(p, intra_op_threads=1, session_horizon=3), frames)
+    hold_end = hmdtrack.RecordingReader(str(real_recording)).neutral_hold_end  # the tracker takes the hold
+    want = run_all(hmdtrack.Encoder(p, intra_op_threads=1, session_horizon=3), frames, hold_end)
     tracked = list(hmdtrack.Tracker(str(real_recording), str(default_model), intra_op_threads=1, session_horizon=3))
     y = np.stack([r.y for r in tracked])
     np.testing.assert_allclose(y, want, atol=1e-5)

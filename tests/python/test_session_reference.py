@@ -15,7 +15,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import hmdtrack  # noqa: E402
-from conftest import copy_tree, package_with_manifest  # noqa: E402
+from conftest import copy_tree, package_with_manifest, without_hold  # noqa: E402
 from hmdtrack.session import SessionStatistics  # noqa: E402
 from hmdtrack_models.data import load_recordings  # noqa: E402
 from hmdtrack_models.encoder import causal_session_standardize, neutral_references, session_spread  # noqa: E402
@@ -210,10 +210,11 @@ def test_live_neutral_hold_reaches_the_encoder(held, referenced):
     assert np.abs(unheld - np.stack([r.z for r in expected])).max() > 1e-3
 
 
-def test_a_reference_without_a_hold_and_bad_holds_are_refused(held, referenced, tmp_path, real_recording):
+def test_a_reference_without_a_hold_and_bad_holds_are_refused(held, referenced, tmp_path):
     real, syn = held
-    with pytest.raises(ValueError, match=rf"{real_recording}: no frame of a neutral hold .* eye_left needs"):
-        train(TrainConfig(real=[str(real_recording)], synthetic=[str(syn)], out=str(tmp_path / "t"), steps=1,
+    unheld = without_hold(real, tmp_path / "unheld")
+    with pytest.raises(ValueError, match=rf"{unheld}: no frame of a neutral hold .* eye_left needs"):
+        train(TrainConfig(real=[str(unheld)], synthetic=[str(syn)], out=str(tmp_path / "t"), steps=1,
                           batch=2, input_size=32, base_width=4, decoder_width=8, threads=1,
                           session_normalization=True, session_reference=["eye_left"]), progress=False)
     with pytest.raises(ValueError, match="--session-reference needs --session-normalization"):
@@ -256,26 +257,30 @@ def test_manifest_reference_block_is_checked(referenced, tmp_path):
         hmdtrack.Encoder(hmdtrack.ModelPackage.load(str(without)))
 
 
-def test_run_says_when_a_referenced_model_replays_a_recording_without_a_hold(held, referenced, real_recording):
+def test_run_says_when_a_referenced_model_replays_a_recording_without_a_hold(held, referenced, tmp_path):
     real, _ = held
+    unheld = without_hold(real, tmp_path / "unheld")
     _, package = referenced
     assert hmdtrack.ModelPackage.load(str(package)).session_reference == EYES
     # What `run` asks the tracker it made, not the package and recording once more.
     live = hmdtrack.LiveTracker.replay(str(real), str(package))
     assert live.session_reference == EYES
     assert live.source_neutral_hold_end == hmdtrack.RecordingReader(str(real)).neutral_hold_end is not None
-    assert hmdtrack.LiveTracker.replay(str(real_recording), str(package)).source_neutral_hold_end is None
+    assert hmdtrack.LiveTracker.replay(str(unheld), str(package)).source_neutral_hold_end is None
 
     def run(recording):
         return subprocess.run([sys.executable, "-m", "hmdtrack", "run", "--recording", str(recording), "--model",
                                str(package), "--quiet"], capture_output=True, text=True)
 
-    without = run(real_recording)
+    without = run(unheld)
     assert without.returncode == 0, without.stderr
     assert "centres eye_left, eye_right on a neutral hold, which this recording does not have" in without.stderr
     with_hold = run(real)
     assert with_hold.returncode == 0, with_hold.stderr
-    assert "neutral hold" not in with_hold.stderr
+    hold_end = hmdtrack.RecordingReader(str(real)).neutral_hold_end
+    assert with_hold.stderr.splitlines()[0] == (f"neutral hold: the recording's, until {hold_end} ns (metadata "
+                                                "neutral_hold_end_ns), the reference of eye_left, eye_right")
+    assert "centres" not in with_hold.stderr
     negative = subprocess.run([sys.executable, "-m", "hmdtrack", "run", "--recording", str(real), "--model",
                                str(package), "--neutral-hold", "-1"], capture_output=True, text=True)
     assert negative.returncode == 2 and "--neutral-hold must not be negative, got -1" in negative.stderr

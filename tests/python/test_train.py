@@ -784,12 +784,14 @@ def test_session_bound_with_a_parameter_unread_is_the_bound_of_an_encoder_blind_
     assert blind["whole"] == pytest.approx(expected, rel=1e-9)
 
 
-def test_session_bound_with_referenced_parameters_reads_them_outright(real_recording):
+def test_session_bound_with_referenced_parameters_reads_them_outright():
     from hmdtrack_models.sim.avatar import AvatarCode
-    from hmdtrack_models.sim.expression import INDEX, NAMES
+    from hmdtrack_models.sim.expression import INDEX, NAMES, sample_trajectory
 
     bound = script("session_bound")
-    s = bound.ground_truth(str(real_recording), "expression")
+    # A session as long as the evaluation's (600 frames at 15 Hz): the gaze's running mean then costs what
+    # referencing it saves (a 0.67-s recording, the bundled one, is mostly its first moments).
+    s = sample_trajectory(600, 15.0, np.random.default_rng(0))
     held = s.mean(axis=0) + 0.02
     nothing = bound.referenced_bounds(s, held, [])
     assert nothing["causal_referenced"] == nothing["causal_expression_space"] < 1.0

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
 import time
 from pathlib import Path
@@ -80,7 +81,10 @@ def _run(args: argparse.Namespace) -> int:
         print(f"note: model '{tracker.model_name}' is an untrained model (random weights): z is not meaningful yet",
               file=sys.stderr)
     referenced = tracker.session_reference
-    if referenced and args.recording and tracker.source_neutral_hold_end is None:
+    if referenced and args.recording and tracker.source_neutral_hold_end is not None:
+        print(f"neutral hold: the recording's, until {tracker.source_neutral_hold_end} ns (metadata "
+              f"neutral_hold_end_ns), the reference of {', '.join(referenced)}", file=sys.stderr)
+    elif referenced and args.recording:
         print(f"note: model '{tracker.model_name}' centres {', '.join(referenced)} on a neutral hold, which this "
               f"recording does not have (metadata neutral_hold_end_ns): they are centred on the session's mean, "
               f"which the model was not trained for (docs/tracker.md, \"Neutral hold\")", file=sys.stderr)
@@ -533,6 +537,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"hmdtrack {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader of stdout went away (`hmdtrack run ... | head`): stop quietly, as a pipeline's tool does.
+        # Python's docs (signal, "Note on SIGPIPE"): stdout pointed at devnull so that its flush at exit
+        # does not raise again; 128 + SIGPIPE, the shell's code for it.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":
