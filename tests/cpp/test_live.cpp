@@ -13,6 +13,7 @@
 #include <future>
 #include <map>
 #include <new>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <thread>
@@ -239,9 +240,12 @@ TEST(LiveTracker, DeterministicReplayGivesTheReplayTrackersResults) {
   }
   live.stop();
   ASSERT_EQ(got.size(), expected.size());
+  const std::optional<Timestamp> hold_end = neutral_hold_end(RecordingReader(kRecording));
+  ASSERT_TRUE(hold_end.has_value());  // the bundled recording opens with a neutral hold
   for (std::size_t i = 0; i < got.size(); ++i) {
     EXPECT_EQ(got[i].sequence, i);
     EXPECT_EQ(got[i].timestamp, expected[i].timestamp);
+    EXPECT_EQ(got[i].neutral_hold, got[i].timestamp < *hold_end) << i;
     EXPECT_EQ(got[i].z_dim, 256);
     for (int k = 0; k < 256; ++k) ASSERT_NEAR(got[i].z[k], expected[i].z[k], 1e-6) << i << " " << k;
     EXPECT_GT(got[i].confidence, 0.0f);
@@ -359,6 +363,41 @@ TEST(Encoder, EachSlotKeepsItsOwnInputsAndOutputs) {
   EXPECT_NE(expected[0][0], expected[1][0]);
   EXPECT_THROW(three.input(CameraRole::mouth, 3), std::out_of_range);
   EXPECT_THROW(three.input(CameraRole::rig, 0), Error);
+}
+
+TEST(LiveTracker, ATimedNeutralHoldSpansTheFramesStampedWithinIt) {
+  std::array<Image, 3> images;
+  auto source = bundled_push_source(images);
+  PushSource* push = source.get();
+  LiveTrackerOptions options = base_options();
+  options.capture_policy = DropPolicy::block;
+  LiveTracker live(std::move(source), kModel, options);
+  EXPECT_THROW(live.hold_neutral_for(0ns), Error);
+  EXPECT_THROW(live.hold_neutral_for(-5ms), Error);
+  constexpr Timestamp kPeriod = 11'111'111;  // 90 Hz
+  std::vector<bool> held;
+  auto run_set = [&](int k) {  // one set, its result taken before the next: a call between two lands between them
+    for (CameraRole role : kHeadsetRoles) {
+      const Image& im = images[static_cast<std::size_t>(role)];
+      ASSERT_TRUE(push->push(role, im.data(), static_cast<int>(im.stride()), 1'000'000'000 + k * kPeriod));
+    }
+    LiveResult r;
+    ASSERT_TRUE(live.next(r, 5s));
+    held.push_back(r.neutral_hold);
+  };
+  live.hold_neutral_for(100ms);  // before start: from the first set, 1,000 ms, up to 1,100 ms (sets 0-9)
+  live.start();
+  for (int k = 0; k < 16; ++k) run_set(k);
+  live.hold_neutral_for(50ms);  // a second hold, from set 16's 1,177.8 ms: sets 16-20
+  for (int k = 16; k < 24; ++k) run_set(k);
+  live.hold_neutral_for(1s);  // ended early by set_neutral_hold(false) after set 26
+  for (int k = 24; k < 27; ++k) run_set(k);
+  live.set_neutral_hold(false);
+  for (int k = 27; k < 30; ++k) run_set(k);
+  live.stop();
+  std::vector<bool> want(30, false);
+  for (int k : {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18, 19, 20, 24, 25, 26}) want[static_cast<std::size_t>(k)] = true;
+  EXPECT_EQ(held, want);
 }
 
 TEST(LiveTracker, ACallbacksErrorEndsTheRunAndReachesTheCaller) {

@@ -36,6 +36,8 @@ def test_run_prints_one_row_per_headset_frame_and_a_summary(real_recording, defa
     # ... and runs as it was trained: its eye cameras centred on the recording's neutral hold (its first 0.2 s).
     assert hmdtrack.RecordingReader(str(real_recording)).neutral_hold_end == 1_000_194_444_445
     assert p.stderr.startswith("neutral hold: the recording's, until 1000194444445 ns")
+    held = sum(s["mouth"][0] < 1_000_194_444_445 for s in sets)
+    assert f"neutral hold done ({held} headset frames)" in p.stderr and 0 < held < len(sets)
 
 
 def test_run_stops_quietly_when_its_reader_goes_away(real_recording, default_model):

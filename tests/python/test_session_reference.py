@@ -210,6 +210,35 @@ def test_live_neutral_hold_reaches_the_encoder(held, referenced):
     assert np.abs(unheld - np.stack([r.z for r in expected])).max() > 1e-3
 
 
+def test_a_timed_hold_takes_the_frames_stamped_within_it_however_they_are_pushed(held, referenced):
+    real, _ = held
+    _, package = referenced
+    package = str(package)
+    expected = list(hmdtrack.Tracker(str(real), package))
+    reader = hmdtrack.RecordingReader(str(real))
+    hold_end = reader.neutral_hold_end
+    cams = [{"role": c.role, "width": str(c.width), "height": str(c.height), "rate_hz": str(c.rate_hz)}
+            for c in reader.cameras]
+    live = hmdtrack.LiveTracker.push_source(cams, package, realtime=False)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(hmdtrack.Error, match="a neutral hold lasts a positive time"):
+            live.hold_neutral_for(bad)
+    # The recording's hold as a duration from its first headset frame: in the cameras' time, so every set
+    # may be pushed at once (set_neutral_hold would have to wait for each: test_live_neutral_hold_...).
+    live.hold_neutral_for((hold_end - expected[0].timestamp) / 1e9)
+    live.start()
+    for r in expected:
+        for k, role in enumerate(ROLES):
+            assert live.push(role, reader.read_image(reader.camera_for_role(role), int(r.frame_index[k])),
+                             int(r.frame_timestamps[k]))
+    got = [live.next(5.0) for _ in expected]
+    live.stop()
+    assert [g.timestamp for g in got] == [r.timestamp for r in expected]
+    assert [g.neutral_hold for g in got] == [r.timestamp < hold_end for r in expected]
+    assert 0 < sum(g.neutral_hold for g in got) < len(got)
+    np.testing.assert_allclose(np.stack([g.z for g in got]), np.stack([r.z for r in expected]), atol=1e-6)
+
+
 def test_a_reference_without_a_hold_and_bad_holds_are_refused(held, referenced, tmp_path):
     real, syn = held
     unheld = without_hold(real, tmp_path / "unheld")

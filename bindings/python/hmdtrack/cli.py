@@ -96,21 +96,19 @@ def _run(args: argparse.Namespace) -> int:
               file=sys.stderr)
     started = time.perf_counter()
     last_line, count, latencies = started, 0, []
-    # The hold lasts --neutral-hold seconds from the first headset frame encoded (cameras may take a while to
-    # start): every set staged until then is the hold's.
-    holding, hold_started, held = bool(args.v4l2) and args.neutral_hold > 0, None, 0
-    tracker.set_neutral_hold(holding)
+    # The hold lasts --neutral-hold seconds of the cameras' time from the first headset frame (cameras may take
+    # a while to start); the results say which frames were the hold's, a replayed recording's hold too.
+    if args.v4l2 and args.neutral_hold > 0:
+        tracker.hold_neutral_for(args.neutral_hold)
+    held, told_hold_done = 0, not referenced  # for a model without a reference a hold means nothing
     tracker.start()
     try:
         for result in results(tracker, 1.0):
-            if holding:
-                hold_started = hold_started or time.perf_counter()
+            if result.neutral_hold:
                 held += 1
-                if time.perf_counter() - hold_started >= args.neutral_hold:
-                    holding = False
-                    tracker.set_neutral_hold(False)
-                    if referenced:
-                        print(f"neutral hold done ({held} headset frames)", file=sys.stderr)
+            elif held and not told_hold_done:
+                print(f"neutral hold done ({held} headset frames)", file=sys.stderr)
+                told_hold_done = True
             count += 1
             latencies.append(result.latency_ns / 1e6)
             if not args.quiet:
@@ -326,9 +324,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="a session-normalized model's statistics forget exponentially, each new frame weighing "
                           "1/(N+1) once N are in (0: every frame since the session began alike)")
     run.add_argument("--neutral-hold", type=float, default=1.0, metavar="SECONDS",
-                     help="--v4l2: the first SECONDS are the wearer's neutral hold (face relaxed, looking straight "
-                          "ahead), the session reference of a model that has one (0: none; a --recording's own hold "
-                          "is in its metadata; docs/tracker.md)")
+                     help="--v4l2: the first SECONDS of the cameras' time are the wearer's neutral hold (face "
+                          "relaxed, looking straight ahead), the session reference of a model that has one (0: none; "
+                          "a --recording's own hold is in its metadata; docs/tracker.md)")
     run.add_argument("--quiet", action="store_true", help="no per-frame rows on stdout")
     run.set_defaults(func=_run)
 

@@ -12,6 +12,8 @@
 #include <nanobind/stl/tuple.h>
 #include <nanobind/stl/vector.h>
 
+#include <chrono>
+#include <cmath>
 #include <cstring>
 #include <mutex>
 
@@ -533,6 +535,8 @@ NB_MODULE(_core, m) {
       .def_ro("regress_ns", &LiveResult::regress_ns)
       .def_ro("confidence", &LiveResult::confidence, "exp(−mean σ²) over y's dimensions")
       .def_ro("is_valid", &LiveResult::is_valid)
+      .def_ro("neutral_hold", &LiveResult::neutral_hold,
+              "encoded as a frame of the wearer's neutral hold (the session reference of a package that has one)")
       // Views into the result (no copy); the array keeps the result alive.
       .def_prop_ro("z", [](nb::handle self) {
             const auto& r = nb::cast<const LiveResult&>(self);
@@ -674,6 +678,16 @@ NB_MODULE(_core, m) {
            "Mark the headset frames encoded from now on as the wearer's neutral hold (True: during a calibration "
            "prompt, face relaxed, looking straight ahead) or not (False): the session reference of a package that "
            "has one.")
+      .def("hold_neutral_for", [](LiveTracker& t, double seconds) {
+            if (!(seconds > 0) || !std::isfinite(seconds)) {
+              throw Error("LiveTracker.hold_neutral_for: a neutral hold lasts a positive time, got " +
+                          std::to_string(seconds) + " s");
+            }
+            t.hold_neutral_for(std::chrono::nanoseconds(static_cast<std::int64_t>(std::llround(seconds * 1e9))));
+          }, "seconds"_a,
+           "A neutral hold of `seconds` in capture time: the headset frame staged next and those stamped less than "
+           "`seconds` after it are the hold's (LiveResult.neutral_hold says which). set_neutral_hold(False) ends it "
+           "early; a second call starts a new one.")
       .def_prop_ro("inference_cpu", [](const LiveTracker& t) -> std::optional<int> {
             const int cpu = t.inference_cpu();
             return cpu >= 0 ? std::optional<int>(cpu) : std::nullopt;

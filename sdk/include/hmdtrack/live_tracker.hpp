@@ -43,6 +43,10 @@ struct LiveResult {
   float confidence = 0.0f;
   /// Everything finite, confidence at least the tracker's min_confidence.
   bool is_valid = false;
+  /// Encoded as a frame of the wearer's neutral hold (set_neutral_hold, hold_neutral_for, or the replayed
+  /// recording's): the session reference of a package that has one. The first result without it after a
+  /// hold's says the hold is over (an integrator's cue to end its calibration prompt).
+  bool neutral_hold = false;
   int y_dim = 0;
   int z_dim = 0;
   std::array<float, kMaxCode> z{};
@@ -172,6 +176,11 @@ class LiveTracker {
   /// staged when it is called (at most two) is encoded as before. A replay source's recording marks its own
   /// hold (FrameSource::neutral_hold_end) beside this. Any thread, any time.
   void set_neutral_hold(bool holding);
+  /// A neutral hold of `duration` in capture time: the set staged next and every set stamped less than
+  /// `duration` after it are the hold's. The clock is the frames' own, so the hold spans the same frames
+  /// however late the pipeline runs; results say which (LiveResult::neutral_hold). set_neutral_hold(false)
+  /// ends it early, a second call starts a new one. Any thread, any time; throws for a duration ≤ 0.
+  void hold_neutral_for(std::chrono::nanoseconds duration);
   /// The CPU the inference thread was pinned to by start(), or kAnyCpu.
   int inference_cpu() const;
   const ModelManifest& manifest() const;

@@ -185,6 +185,10 @@ struct LiveTracker::Impl {
   std::atomic<bool> finished{false};
   std::atomic<bool> new_session{false};  // reset_session(): the inference thread resets before its next run
   std::atomic<bool> neutral_hold{false};  // set_neutral_hold(): the sets staged from now on are a hold's
+  // hold_neutral_for()'s request for the pipeline thread: a duration (ns, > 0), kEndHold or kNoRequest.
+  static constexpr std::int64_t kNoRequest = 0, kEndHold = -1;
+  std::atomic<std::int64_t> hold_request{kNoRequest};
+  std::optional<Timestamp> timed_hold_end;  // the current hold_neutral_for()'s (pipeline thread only)
   Placement placement;
   std::atomic<std::uint64_t> frames_in{0};
   mutable std::mutex failure_mutex;
@@ -372,7 +376,11 @@ struct LiveTracker::Impl {
       if (role == CameraRole::mouth) st.host_capture_ns = fr.host_ns;
     }
     st.timestamp = set.timestamp;
-    st.neutral = neutral_hold.load() || (source_hold_end && set.timestamp < *source_hold_end);
+    const std::int64_t request = hold_request.exchange(kNoRequest);
+    if (request == kEndHold) timed_hold_end.reset();
+    if (request > 0) timed_hold_end = set.timestamp + request;
+    st.neutral = neutral_hold.load() || (timed_hold_end && set.timestamp < *timed_hold_end) ||
+                 (source_hold_end && set.timestamp < *source_hold_end);
     st.preprocess_ns = monotonic_now() - t0;
     ready_slots.push(slot);
   }
@@ -407,6 +415,7 @@ struct LiveTracker::Impl {
     for (int i = 0; i < regressor.z_dim(); ++i) finite = finite && std::isfinite(out.z[i]);
     out.confidence = std::exp(-var / static_cast<float>(std::max(ny, 1)));
     out.is_valid = finite && std::isfinite(out.confidence) && out.confidence >= options.min_confidence;
+    out.neutral_hold = st.neutral;
     out.y_dim = ny;
     out.z_dim = regressor.z_dim();
     out.regress_ns = t3 - t2;
@@ -546,6 +555,17 @@ const ModelManifest& LiveTracker::manifest() const { return impl_->package.manif
 FrameSource& LiveTracker::source() { return *impl_->source; }
 
 void LiveTracker::reset_session() { impl_->new_session = true; }
-void LiveTracker::set_neutral_hold(bool holding) { impl_->neutral_hold = holding; }
+void LiveTracker::set_neutral_hold(bool holding) {
+  impl_->neutral_hold = holding;
+  if (!holding) impl_->hold_request = Impl::kEndHold;
+}
+
+void LiveTracker::hold_neutral_for(std::chrono::nanoseconds duration) {
+  if (duration.count() <= 0) {
+    throw Error("LiveTracker::hold_neutral_for: a neutral hold lasts a positive time, got " +
+                std::to_string(duration.count()) + " ns");
+  }
+  impl_->hold_request = duration.count();
+}
 
 }  // namespace hmdtrack
