@@ -14,6 +14,7 @@ endif()
 
 option(HMDTRACK_BUILD_TESTS "Build the C++ tests (GoogleTest)" ON)
 option(HMDTRACK_BUILD_PYTHON "Build the Python extension (nanobind)" OFF)
+option(HMDTRACK_INSTALL "Install the C++ SDK: library, headers, CMake package (find_package(hmdtrack))" ON)
 set(HMDTRACK_SANITIZE "" CACHE STRING "Sanitizers for every target, e.g. address;undefined or thread")
 
 if(HMDTRACK_SANITIZE)

@@ -105,8 +105,10 @@ test-cpp: $(BUILD)/cpp/build.ninja
 	cmake --build $(BUILD)/cpp -j $(JOBS)
 	ctest --test-dir $(BUILD)/cpp --output-on-failure -j $(JOBS)
 
-test-python: setup
-	$(PY) -m pytest -q
+# tests/python/test_installed_sdk.py installs the C++ library from $(BUILD)/cpp: it is built first.
+test-python: setup $(BUILD)/cpp/build.ninja
+	cmake --build $(BUILD)/cpp -j $(JOBS) --target hmdtrack
+	HMDTRACK_CPP_BUILD=$(BUILD)/cpp $(PY) -m pytest -q
 
 lint: $(VENV)/.stamp-dev
 	$(VENV)/bin/ruff check .

@@ -1,0 +1,88 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The installed C++ SDK as an integrator's build uses it: `cmake --install` of the C++ build, samples/cpp
+configured against the install with find_package(hmdtrack), built, and run on the bundled recording — its z
+the replay Tracker's, its neutral hold the recording's."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+
+import hmdtrack
+import numpy as np
+import pytest
+from conftest import REPO
+
+# The C++ build `make test-cpp` configures (the Makefile's test-python builds the library in it first).
+BUILD = REPO / os.environ.get("HMDTRACK_CPP_BUILD", "build/cpp")
+
+
+def cmake(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(["cmake", *args], capture_output=True, text=True, env=env, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory):
+    if not (BUILD / "CMakeCache.txt").exists():
+        pytest.fail(f"{BUILD}: no C++ build to install from; `make test-python` (or `make test-cpp`) makes it")
+    root = tmp_path_factory.mktemp("sdk")
+    done = cmake("--install", str(BUILD), "--prefix", str(root / "prefix"))
+    assert done.returncode == 0, done.stdout + done.stderr
+    return root
+
+
+def integrator_env(**changes) -> dict:
+    """The environment without the Makefile's ONNXRUNTIME_ROOT: the package's own default is what is tested."""
+    env = {k: v for k, v in os.environ.items() if k != "ONNXRUNTIME_ROOT"}
+    env.update(changes)
+    return env
+
+
+def test_the_installed_package_has_the_library_headers_and_cmake_files(installed):
+    prefix = installed / "prefix"
+    assert (prefix / "lib" / "libhmdtrack.a").is_file()
+    assert (prefix / "include" / "hmdtrack" / "hmdtrack.hpp").is_file()
+    for name in ("hmdtrackConfig.cmake", "hmdtrackConfigVersion.cmake", "hmdtrackTargets.cmake",
+                 "FindOnnxRuntime.cmake", "FindOpenCVCore.cmake"):
+        assert (prefix / "lib" / "cmake" / "hmdtrack" / name).is_file(), name
+
+
+def test_a_program_built_against_the_installed_sdk_tracks_as_the_replay_tracker(installed, real_recording,
+                                                                                default_model):
+    build = installed / "sample"
+    configured = cmake("-S", str(REPO / "samples" / "cpp"), "-B", str(build), "-G", "Ninja",
+                       "-DCMAKE_BUILD_TYPE=Release", f"-DCMAKE_PREFIX_PATH={installed / 'prefix'}",
+                       env=integrator_env())
+    assert configured.returncode == 0, configured.stdout + configured.stderr
+    built = cmake("--build", str(build))
+    assert built.returncode == 0, built.stdout + built.stderr
+    track = str(build / "track")
+    run = subprocess.run([track, str(default_model), "--recording", str(real_recording)], capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    rows = [line.split() for line in run.stdout.splitlines()]
+    expected = list(hmdtrack.Tracker(str(real_recording), str(default_model)))
+    assert [int(r[0]) for r in rows] == [e.timestamp for e in expected]
+    hold_end = hmdtrack.RecordingReader(str(real_recording)).neutral_hold_end
+    assert [r[1] == "1" for r in rows] == [e.timestamp < hold_end for e in expected]
+    # z printed to float precision (9 significant digits): the replay tracker's, as the live tracker's is.
+    z = np.array([[float(v) for v in r[2:]] for r in rows])
+    np.testing.assert_allclose(z, np.stack([e.z for e in expected]), atol=1e-6)
+    assert "neutral hold done" in run.stderr and "headset frames out: 52" in run.stderr
+    # Bad arguments and a model that is not there: a usage message, or the SDK's error naming the path.
+    usage = subprocess.run([track, str(default_model)], capture_output=True, text=True, timeout=60)
+    assert usage.returncode == 2 and usage.stderr.startswith("usage: track MODEL")
+    missing = subprocess.run([track, str(installed / "nope"), "--recording", str(real_recording)],
+                             capture_output=True, text=True, timeout=60)
+    assert missing.returncode == 1 and f"{installed / 'nope'}: not a folder" in missing.stderr
+
+
+def test_an_integrators_own_onnxruntime_root_is_the_one_the_package_looks_in(installed, tmp_path):
+    # An ONNXRUNTIME_ROOT without ONNX Runtime: the package does not fall back on the one it was built with.
+    empty = tmp_path / "no-onnxruntime"
+    (empty / "include").mkdir(parents=True)
+    (empty / "lib").mkdir()
+    configured = cmake("-S", str(REPO / "samples" / "cpp"), "-B", str(tmp_path / "b"), "-G", "Ninja",
+                       f"-DCMAKE_PREFIX_PATH={installed / 'prefix'}", env=integrator_env(ONNXRUNTIME_ROOT=str(empty)))
+    assert configured.returncode != 0
+    assert "Set ONNXRUNTIME_ROOT to a folder with include/ and lib/" in configured.stdout + configured.stderr
