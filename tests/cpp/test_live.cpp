@@ -246,6 +246,7 @@ TEST(LiveTracker, DeterministicReplayGivesTheReplayTrackersResults) {
     EXPECT_EQ(got[i].sequence, i);
     EXPECT_EQ(got[i].timestamp, expected[i].timestamp);
     EXPECT_EQ(got[i].neutral_hold, got[i].timestamp < *hold_end) << i;
+    EXPECT_EQ(expected[i].neutral_hold, got[i].neutral_hold) << i;
     EXPECT_EQ(got[i].z_dim, 256);
     for (int k = 0; k < 256; ++k) ASSERT_NEAR(got[i].z[k], expected[i].z[k], 1e-6) << i << " " << k;
     EXPECT_GT(got[i].confidence, 0.0f);

@@ -234,7 +234,8 @@ def test_a_timed_hold_takes_the_frames_stamped_within_it_however_they_are_pushed
     got = [live.next(5.0) for _ in expected]
     live.stop()
     assert [g.timestamp for g in got] == [r.timestamp for r in expected]
-    assert [g.neutral_hold for g in got] == [r.timestamp < hold_end for r in expected]
+    marked = [r.timestamp < hold_end for r in expected]
+    assert [g.neutral_hold for g in got] == [r.neutral_hold for r in expected] == marked
     assert 0 < sum(g.neutral_hold for g in got) < len(got)
     np.testing.assert_allclose(np.stack([g.z for g in got]), np.stack([r.z for r in expected]), atol=1e-6)
 

@@ -435,6 +435,8 @@ NB_MODULE(_core, m) {
       .def_ro("frame_timestamps", &TrackResult::frame_timestamps, "ns, per role (mouth, eye_left, eye_right)")
       .def_ro("skew_ns", &TrackResult::skew_ns, "per role, relative to timestamp")
       .def_ro("frame_index", &TrackResult::frame_index, "row of each camera's data.csv")
+      .def_ro("neutral_hold", &TrackResult::neutral_hold,
+              "of the recording's neutral hold (stamped before its metadata neutral_hold_end_ns)")
       // Properties return fresh arrays (nb::cast: they own their copy, not a view into the result).
       .def_prop_ro("z", [](const TrackResult& r) { return nb::cast(to_numpy(std::vector<float>(r.z))); })
       .def_prop_ro("y", [](const TrackResult& r) { return nb::cast(to_numpy(std::vector<float>(r.y))); }, "mu_y")

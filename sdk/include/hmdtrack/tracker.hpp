@@ -24,6 +24,7 @@ struct TrackResult {
   std::array<Timestamp, 3> frame_timestamps{};  ///< per role
   std::array<std::int64_t, 3> skew_ns{};     ///< per role, relative to `timestamp`
   std::array<std::uint64_t, 3> frame_index{};  ///< row of each camera's data.csv
+  bool neutral_hold = false;  ///< of the recording's neutral hold (stamped before its neutral_hold_end_ns)
   std::vector<float> z;
   std::vector<float> y;          ///< mu_y
   std::vector<float> log_sigma;  ///< log sigma_y

@@ -45,7 +45,8 @@ bool Tracker::next(TrackResult& out) {
       out.frame_index[r] = set.items[r].id;
       out.skew_ns[r] = set.skew_ns[r];
     }
-    d.encoder.set_neutral_hold(d.neutral_hold_end && set.timestamp < *d.neutral_hold_end);
+    out.neutral_hold = d.neutral_hold_end && set.timestamp < *d.neutral_hold_end;
+    d.encoder.set_neutral_hold(out.neutral_hold);
     const auto e0 = std::chrono::steady_clock::now();
     d.encoder.run();
     d.stats.encode_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - e0).count();
