@@ -19,8 +19,11 @@
 set -eu
 OUT=${1:-build/default-model}
 HM=${HMDTRACK:-.venv/bin/hmdtrack}
-STEPS=${STEPS:-6000}
-BASELINE_STEPS=${BASELINE_STEPS:-6000}
+# 12,000 steps each (6,000 until session 23): twice the steps read real frames of unseen people 0.02 better
+# over two seeds (the synthetic twins 0.035), and the VAE's 12,000 take about 35 minutes of the 60
+# (models/README.md, session 23). The baseline gets as many: it runs beside the VAE and costs no time.
+STEPS=${STEPS:-12000}
+BASELINE_STEPS=${BASELINE_STEPS:-12000}
 WIDTH=${WIDTH:-16}
 JOBS=${JOBS:-$(nproc)}
 MORE_EVAL="5 6 7 8"  # identities evaluated beside identity 9 (seeds 3005-3008)
