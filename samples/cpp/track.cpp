@@ -12,6 +12,7 @@
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
+#include <exception>
 #include <memory>
 #include <optional>
 #include <string>
@@ -113,7 +114,7 @@ int main(int argc, char** argv) {
                  static_cast<unsigned long long>(s.frames_in), static_cast<unsigned long long>(s.results),
                  static_cast<unsigned long long>(s.capture_dropped));
     return 0;
-  } catch (const hmdtrack::Error& e) {
+  } catch (const std::exception& e) {  // hmdtrack::Error names the file, field or device; the rest, what it can
     std::fprintf(stderr, "track: %s\n", e.what());
     return 1;
   }

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
+import time
 from collections.abc import Iterator
 
 import hmdtrack
@@ -43,13 +44,13 @@ def main() -> int:
     args = ap.parse_args()
 
     reader = hmdtrack.RecordingReader(args.recording)
-    # What the cameras deliver: role, size, pixel format (gray8 here; gray16 and yuyv too) and rate.
+    # What the cameras deliver: role, size and rate (gray8 frames here: uint8 arrays; uint16 ones are gray16).
     cameras = [{"role": c.role, "width": str(c.width), "height": str(c.height), "rate_hz": str(c.rate_hz)}
                for c in reader.cameras if c.role in hmdtrack.ROLES]
     # realtime=False: a full queue makes push() wait instead of dropping (a recording can be pushed faster
     # than the tracker runs; live cameras would use realtime=True, the default).
     tracker = hmdtrack.LiveTracker.push_source(cameras, args.model, realtime=False)
-    if tracker.session_reference:
+    if tracker.session_reference and args.neutral_hold > 0:
         print(f"hold a neutral face for {args.neutral_hold:g} s: relax it and look straight ahead", file=sys.stderr)
         tracker.hold_neutral_for(args.neutral_hold)  # in the cameras' time, from the first headset frame
 
@@ -65,19 +66,26 @@ def main() -> int:
     dispatcher = tracker.on_result(on_z)
     tracker.start()
 
+    pushed = 0
+
     def camera_thread() -> None:
+        nonlocal pushed
         for role, image, t in camera_frames(args.recording):
-            tracker.push(role, image, t)  # zero-copy: the array is kept alive until the pipeline lets go of it
+            # Zero-copy: the array is kept alive until the pipeline lets go of it. False: not taken (counted).
+            pushed += tracker.push(role, image, t)
 
     cameras_thread = threading.Thread(target=camera_thread)
     cameras_thread.start()
     cameras_thread.join()
-    # The cameras are done: wait until the last results are delivered (a live session would run until the
-    # headset comes off), then stop.
-    delivered = -1
-    while delivered != dispatcher.delivered:
-        delivered = dispatcher.delivered
-        dispatcher.join(timeout=0.5)
+    # The cameras are done (a live session would run until the headset comes off): once the pipeline has taken
+    # every frame pushed and every result it made has reached the callback, stop.
+    while True:
+        stats = tracker.stats
+        if stats["frames_in"] == pushed and dispatcher.delivered == stats["results"]:
+            time.sleep(0.1)  # the last set taken may still be in the encoder
+            if tracker.stats["results"] == dispatcher.delivered:
+                break
+        time.sleep(0.01)
     dispatcher.stop()
     tracker.stop()
     s = tracker.stats

@@ -26,6 +26,8 @@ def installed(tmp_path_factory):
     if not (BUILD / "CMakeCache.txt").exists():
         pytest.fail(f"{BUILD}: no C++ build to install from; `make test-python` (or `make test-cpp`) makes it")
     root = tmp_path_factory.mktemp("sdk")
+    built = cmake("--build", str(BUILD), "--target", "hmdtrack")  # the library of these sources, not a stale one
+    assert built.returncode == 0, built.stdout + built.stderr
     done = cmake("--install", str(BUILD), "--prefix", str(root / "prefix"))
     assert done.returncode == 0, done.stdout + done.stderr
     return root

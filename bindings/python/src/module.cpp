@@ -681,7 +681,7 @@ NB_MODULE(_core, m) {
            "prompt, face relaxed, looking straight ahead) or not (False): the session reference of a package that "
            "has one.")
       .def("hold_neutral_for", [](LiveTracker& t, double seconds) {
-            if (!(seconds > 0) || !std::isfinite(seconds)) {
+            if (!(seconds > 0) || !(seconds < 9e9)) {  // 9e9 s: within int64 nanoseconds
               throw Error("LiveTracker.hold_neutral_for: a neutral hold lasts a positive time, got " +
                           std::to_string(seconds) + " s");
             }
@@ -689,7 +689,7 @@ NB_MODULE(_core, m) {
           }, "seconds"_a,
            "A neutral hold of `seconds` in capture time: the headset frame staged next and those stamped less than "
            "`seconds` after it are the hold's (LiveResult.neutral_hold says which). set_neutral_hold(False) ends it "
-           "early; a second call starts a new one.")
+           "early; a call after a hold has ended starts a new one, a call during a hold moves its end.")
       .def_prop_ro("inference_cpu", [](const LiveTracker& t) -> std::optional<int> {
             const int cpu = t.inference_cpu();
             return cpu >= 0 ? std::optional<int>(cpu) : std::nullopt;

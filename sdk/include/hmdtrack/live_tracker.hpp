@@ -179,7 +179,9 @@ class LiveTracker {
   /// A neutral hold of `duration` in capture time: the set staged next and every set stamped less than
   /// `duration` after it are the hold's. The clock is the frames' own, so the hold spans the same frames
   /// however late the pipeline runs; results say which (LiveResult::neutral_hold). set_neutral_hold(false)
-  /// ends it early, a second call starts a new one. Any thread, any time; throws for a duration ≤ 0.
+  /// ends it early. A call after a hold has ended starts a new hold (its frames replace the reference); one
+  /// made during a hold moves that hold's end, its frames joining the same reference. Any thread, any time;
+  /// throws for a duration ≤ 0.
   void hold_neutral_for(std::chrono::nanoseconds duration);
   /// The CPU the inference thread was pinned to by start(), or kAnyCpu.
   int inference_cpu() const;

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <future>
+#include <limits>
 #include <optional>
 #include <mutex>
 #include <thread>
@@ -378,7 +379,11 @@ struct LiveTracker::Impl {
     st.timestamp = set.timestamp;
     const std::int64_t request = hold_request.exchange(kNoRequest);
     if (request == kEndHold) timed_hold_end.reset();
-    if (request > 0) timed_hold_end = set.timestamp + request;
+    if (request > 0) {  // saturated: a hold of nanoseconds::max() lasts until set_neutral_hold(false)
+      timed_hold_end = request > std::numeric_limits<Timestamp>::max() - set.timestamp
+                           ? std::numeric_limits<Timestamp>::max()
+                           : set.timestamp + request;
+    }
     st.neutral = neutral_hold.load() || (timed_hold_end && set.timestamp < *timed_hold_end) ||
                  (source_hold_end && set.timestamp < *source_hold_end);
     st.preprocess_ns = monotonic_now() - t0;
