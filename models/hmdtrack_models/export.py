@@ -152,8 +152,8 @@ def quantize_int8(float_model: Path, out: Path, inputs: list[dict], calibration_
     pick = np.linspace(0, len(batches) - 1, min(frames, len(batches))).round().astype(int)
     # Ranges are measured on every other picked frame; the frames between judge them: the calibration
     # whose int8 mu_y stays nearest the float encoder's there is kept (its relative RMS error), chosen
-    # without any labelled frame. Which is nearest depends on the encoder: with session 22's default, min-max
-    # and the 99.999th percentile (0.059, 0.058), the 99.99th clipping too much (0.103; its manifest).
+    # without any labelled frame. Which is nearest depends on the encoder: with session 23's default, min-max
+    # and the 99.999th percentile (0.063, 0.064), the 99.99th clipping too much (0.112; its manifest).
     fit, judge = pick[0::2], pick[1::2]
     floating = onnxruntime.InferenceSession(str(float_model), providers=["CPUExecutionProvider"])
     mu_name = floating.get_outputs()[0].name

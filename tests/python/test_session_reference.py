@@ -388,4 +388,4 @@ def test_a_new_hold_replaces_the_reference_and_a_reset_forgets_it_in_every_runti
     assert np.abs(np.stack(after) - fresh.numpy()).max() <= 1e-4
     # A manifest whose reference block is null is one without it.
     null = SessionStatistics({**manifest["session"], "reference": None}, {r: (1, 1, 4, 4) for r in ROLES})
-    assert null.referenced == []
+    assert list(null.reference) == []

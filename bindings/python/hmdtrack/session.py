@@ -27,11 +27,6 @@ class SessionStatistics:
         self.holding = False
 
     @property
-    def referenced(self) -> list[str]:
-        """The roles centred on the session reference."""
-        return list(self.reference)
-
-    @property
     def outputs(self) -> list[str]:
         """The graph outputs to ask for and give back to `add`: each role's transformed image."""
         return [self.names["inputs"][r]["transformed"] for r in ROLES]
