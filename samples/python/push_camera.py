@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
-import time
 from collections.abc import Iterator
 
 import hmdtrack
@@ -66,27 +65,18 @@ def main() -> int:
     dispatcher = tracker.on_result(on_z)
     tracker.start()
 
-    pushed = 0
-
     def camera_thread() -> None:
-        nonlocal pushed
         for role, image, t in camera_frames(args.recording):
             # Zero-copy: the array is kept alive until the pipeline lets go of it. False: not taken (counted).
-            pushed += tracker.push(role, image, t)
+            tracker.push(role, image, t)
 
     cameras_thread = threading.Thread(target=camera_thread)
     cameras_thread.start()
     cameras_thread.join()
-    # The cameras are done (a live session would run until the headset comes off): once the pipeline has taken
-    # every frame pushed and every result it made has reached the callback, stop.
-    while True:
-        stats = tracker.stats
-        if stats["frames_in"] == pushed and dispatcher.delivered == stats["results"]:
-            time.sleep(0.1)  # the last set taken may still be in the encoder
-            if tracker.stats["results"] == dispatcher.delivered:
-                break
-        time.sleep(0.01)
-    dispatcher.stop()
+    # The cameras are done (a live session would run until the headset comes off): the stream ends, and the
+    # dispatcher returns once every frame pushed has gone through and every result has reached the callback.
+    tracker.end_of_stream()
+    dispatcher.join()
     tracker.stop()
     s = tracker.stats
     print(f"frames in: {s['frames_in']}  headset frames out: {s['results']}", file=sys.stderr)

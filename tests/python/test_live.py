@@ -181,6 +181,37 @@ def test_frames_pushed_from_numpy_give_the_replay_trackers_z(real_recording, def
         replay.push("mouth", images[0], 1)
 
 
+def test_the_end_of_a_pushed_stream_flushes_it_and_finishes_the_tracker(real_recording, default_model):
+    reader = hmdtrack.RecordingReader(str(real_recording))
+    expected = list(hmdtrack.Tracker(str(real_recording), str(default_model)))
+    cams = [{"role": c.role, "width": str(c.width), "height": str(c.height), "rate_hz": str(c.rate_hz)}
+            for c in reader.cameras]
+    frames = sorted(((int(t), role, k) for role in hmdtrack.ROLES
+                     for k, t in enumerate(reader.timestamps(reader.camera_for_role(role)))),
+                    key=lambda f: f[0])  # every frame of the three cameras, in capture order (as replay gives them)
+    live = hmdtrack.LiveTracker.push_source(cams, str(default_model), realtime=False)
+    live.hold_neutral_for((reader.neutral_hold_end - expected[0].timestamp) / 1e9)
+    dispatcher = live.on_result(lambda r: got.append(r))
+    got = []
+    live.start()
+    for t, role, k in frames:
+        assert live.push(role, reader.read_image(reader.camera_for_role(role), k), t)
+    assert not live.finished
+    live.end_of_stream()
+    assert dispatcher.join(30.0)  # returns once the tracker has finished and every result has been taken
+    assert live.finished and live.next(0.0) is None
+    # Every headset frame, the last ones included, with the replay's hold.
+    assert [g.timestamp for g in got] == [r.timestamp for r in expected]
+    assert [g.neutral_hold for g in got] == [r.neutral_hold for r in expected]
+    np.testing.assert_allclose(np.stack([g.z for g in got]), np.stack([r.z for r in expected]), atol=1e-6)
+    assert not live.push("mouth", reader.read_image(reader.camera_for_role("mouth"), 0), frames[-1][0] + 1)
+    assert live.stats["frames_in"] == len(frames)
+    live.stop()
+    replay = hmdtrack.LiveTracker.replay(str(real_recording), str(default_model))
+    with pytest.raises(hmdtrack.Error, match="not a push source"):
+        replay.end_of_stream()
+
+
 def test_results_by_callback_come_in_order_on_a_thread_of_their_own(real_recording, default_model):
     expected = [r.timestamp for r in hmdtrack.Tracker(str(real_recording), str(default_model))]
     live = hmdtrack.LiveTracker.replay(str(real_recording), str(default_model))

@@ -664,7 +664,16 @@ NB_MODULE(_core, m) {
             return push->push_lent(f, &lent_release, owner);
           }, "role"_a, "image"_a, "device_ns"_a, "host_ns"_a = 0, "copy"_a = false,
           "Delivers one camera frame (zero-copy unless copy=True: the array is kept alive until the pipeline is "
-          "done with it, and must not be written meanwhile). False when it was not taken (not started, or no room).")
+          "done with it, and must not be written meanwhile). False when it was not taken (not started, after "
+          "end_of_stream(), or no room).")
+      .def("end_of_stream", [](LiveTracker& t) {
+            auto* push = dynamic_cast<PushSource*>(&t.source());
+            if (push == nullptr) throw Error("LiveTracker.end_of_stream: this tracker's source is not a push source");
+            push->end_of_stream();
+          },
+          "No more frames will be pushed (the cameras closed): later pushes are not taken, and once every frame "
+          "pushed has gone through `finished` is True and next() returns None after the last result "
+          "(on_result's dispatcher's join() returns).")
       .def("start", &LiveTracker::start, nb::call_guard<nb::gil_scoped_release>())
       .def("stop", [](LiveTracker& t) {
             {

@@ -109,16 +109,26 @@ class PushSource : public FrameSource {
   std::vector<SourceCamera> cameras() const override;
   void start(FrameSink sink) override;
   void stop() override;
-  bool finished() const override { return false; }
+  /// After end_of_stream(), once every push that had begun has delivered its frame: LiveTracker then
+  /// flushes the synchronizer, delivers what is left and reports finished().
+  bool finished() const override;
   SourceStats stats() const override;
 
   /// Copies one frame in and delivers it on the calling thread. host_ns 0 means "now" (CLOCK_MONOTONIC).
-  /// Returns false when it was not delivered: not started, or no free buffer (counted).
+  /// Returns false when it was not delivered: not started, after end_of_stream(), or no free buffer
+  /// (counted).
   bool push(CameraRole role, const std::uint8_t* data, int stride, Timestamp device_ns, Timestamp host_ns = 0);
-  /// Delivers memory the caller owns; `release(context)` runs when the pipeline lets go of it.
+  /// Delivers memory the caller owns; `release(context)` runs when the pipeline lets go of it (at once when
+  /// it is not delivered).
   bool push_lent(const Frame& frame, void (*release)(void*), void* context);
+  /// No more frames will come (the cameras closed, the recording being pushed has ended): later pushes are
+  /// not delivered, and the source is finished once the pushes running now have returned (GStreamer's appsrc
+  /// end-of-stream). Any thread.
+  void end_of_stream();
 
  private:
+  /// Counts a push as running, unless the stream has ended (false: it must not deliver).
+  bool begin_push();
   const SourceCamera& camera(CameraRole role) const;
   std::vector<SourceCamera> cameras_;
   FramePool pool_;
@@ -127,6 +137,8 @@ class PushSource : public FrameSource {
   std::atomic<bool> running_{false};
   std::atomic<std::uint64_t> delivered_{0};
   std::atomic<std::uint64_t> sequence_{0};
+  std::atomic<bool> ended_{false};
+  std::atomic<int> pushing_{0};  ///< pushes between begin_push() and their return
 };
 
 /// The host monotonic clock (CLOCK_MONOTONIC, the clock V4L2 timestamps frames with), in ns.

@@ -33,6 +33,27 @@ void PushSource::start(FrameSink sink) {
 
 void PushSource::stop() { running_.store(false); }
 
+void PushSource::end_of_stream() { ended_.store(true); }
+
+// A push counts itself before it looks at ended_, and end_of_stream() sets ended_ before finished() reads the
+// count (all sequentially consistent): a push that finished() does not wait for sees ended_ and delivers
+// nothing, and the frame of one it waits for is in the capture queue by the time the count drops.
+bool PushSource::begin_push() {
+  pushing_.fetch_add(1);
+  if (!ended_.load()) return true;
+  pushing_.fetch_sub(1);
+  return false;
+}
+
+namespace {
+struct PushRunning {
+  std::atomic<int>& pushing;
+  ~PushRunning() { pushing.fetch_sub(1); }
+};
+}  // namespace
+
+bool PushSource::finished() const { return ended_.load() && pushing_.load() == 0; }
+
 SourceStats PushSource::stats() const { return {delivered_.load(), pool_.exhausted() + lent_.exhausted(), 0, 0}; }
 
 const SourceCamera& PushSource::camera(CameraRole role) const {
@@ -49,7 +70,8 @@ bool PushSource::push(CameraRole role, const std::uint8_t* data, int stride, Tim
     throw Error("PushSource::push: " + std::string(to_string(role)) + ": stride " + std::to_string(stride) +
                 " is less than a row of " + std::to_string(row) + " bytes");
   }
-  if (!running_.load()) return false;
+  if (!running_.load() || !begin_push()) return false;
+  const PushRunning running{pushing_};
   FrameRef frame = pool_.acquire();
   if (!frame) return false;  // counted by the pool
   Frame& h = frame.header();
@@ -78,10 +100,11 @@ bool PushSource::push_lent(const Frame& frame, void (*release)(void*), void* con
                 "x" + std::to_string(frame.height) + " " + std::string(to_string(frame.format)) + ", declared " +
                 std::to_string(cam.width) + "x" + std::to_string(cam.height) + " " + std::string(to_string(cam.format)));
   }
-  if (!running_.load()) {
+  if (!running_.load() || !begin_push()) {
     if (release != nullptr) release(context);
     return false;
   }
+  const PushRunning running{pushing_};
   FrameRef ref = lent_.lend(frame, release, context);
   if (!ref) return false;  // every record in use: released, and counted by the pool
   if (ref.header().host_ns == 0) ref.header().host_ns = monotonic_now();
