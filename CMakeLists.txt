@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
 cmake_minimum_required(VERSION 3.20)
-project(hmdtrack VERSION 0.1.0 LANGUAGES CXX)
+project(hmdtrack VERSION 0.1.0 LANGUAGES C CXX)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -14,6 +14,7 @@ endif()
 
 option(HMDTRACK_BUILD_TESTS "Build the C++ tests (GoogleTest)" ON)
 option(HMDTRACK_BUILD_PYTHON "Build the Python extension (nanobind)" OFF)
+option(HMDTRACK_BUILD_C_API "Build the stable C ABI, libhmdtrack_c.so (hmdtrack/hmdtrack.h)" ON)
 option(HMDTRACK_INSTALL "Install the C++ SDK: library, headers, CMake package (find_package(hmdtrack))" ON)
 set(HMDTRACK_SANITIZE "" CACHE STRING "Sanitizers for every target, e.g. address;undefined or thread")
 

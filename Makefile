@@ -107,7 +107,7 @@ test-cpp: $(BUILD)/cpp/build.ninja
 
 # tests/python/test_installed_sdk.py installs the C++ library from $(BUILD)/cpp: it is built first.
 test-python: setup $(BUILD)/cpp/build.ninja
-	cmake --build $(BUILD)/cpp -j $(JOBS) --target hmdtrack
+	cmake --build $(BUILD)/cpp -j $(JOBS) --target hmdtrack hmdtrack_c
 	HMDTRACK_CPP_BUILD=$(BUILD)/cpp $(PY) -m pytest -q
 
 lint: $(VENV)/.stamp-dev

@@ -34,6 +34,22 @@ target_link_libraries(hmdtrack
   PUBLIC OnnxRuntime::OnnxRuntime
   PRIVATE hmdtrack::opencv yaml-cpp OpenSSL::Crypto Threads::Threads)
 
+# The stable C ABI (hmdtrack/hmdtrack.h, docs/c-api.md): a shared library over the static one, exporting only
+# the versioned hmdtrack_* symbols. Its soname's number is the ABI's (HMDTRACK_ABI_VERSION), not the release's.
+if(HMDTRACK_BUILD_C_API)
+  add_library(hmdtrack_c SHARED src/c_api/c_api.cpp)
+  add_library(hmdtrack::hmdtrack_c ALIAS hmdtrack_c)
+  target_include_directories(hmdtrack_c
+    PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+  target_compile_definitions(hmdtrack_c PRIVATE HMDTRACK_VERSION="${PROJECT_VERSION}" HMDTRACK_C_BUILDING)
+  target_compile_options(hmdtrack_c PRIVATE -Wall -Wextra -Wpedantic -Wshadow)
+  target_link_libraries(hmdtrack_c PRIVATE hmdtrack)
+  set(_c_map "${CMAKE_CURRENT_SOURCE_DIR}/src/c_api/hmdtrack_c.map")
+  target_link_options(hmdtrack_c PRIVATE "LINKER:--version-script=${_c_map}" "LINKER:--no-undefined")
+  set_target_properties(hmdtrack_c PROPERTIES VERSION "1.${PROJECT_VERSION}" SOVERSION 1 LINK_DEPENDS "${_c_map}"
+    CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON BUILD_RPATH "${OnnxRuntime_LIBRARY_DIR}")
+endif()
+
 # Executables and the Python extension find libonnxruntime where it was at build time (the wheel's
 # capi/ through .deps/onnxruntime/lib, or an integrator's lib/), without LD_LIBRARY_PATH.
 set(HMDTRACK_RPATH "${OnnxRuntime_LIBRARY_DIR}" CACHE INTERNAL "")
@@ -50,6 +66,13 @@ endforeach()
 add_library(hmdtrack_header_check OBJECT ${_header_checks})
 target_include_directories(hmdtrack_header_check PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_compile_options(hmdtrack_header_check PRIVATE -Wall -Wextra -Werror)
+# The C header as C (C99, pedantic): what a C runtime's compiler sees.
+file(GENERATE OUTPUT "${CMAKE_CURRENT_BINARY_DIR}/header_check/hmdtrack_c.c"
+  CONTENT "#include \"hmdtrack/hmdtrack.h\"\n#include \"hmdtrack/hmdtrack.h\"\n")
+add_library(hmdtrack_c_header_check OBJECT "${CMAKE_CURRENT_BINARY_DIR}/header_check/hmdtrack_c.c")
+target_include_directories(hmdtrack_c_header_check PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/include)
+set_target_properties(hmdtrack_c_header_check PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
+target_compile_options(hmdtrack_c_header_check PRIVATE -Wall -Wextra -Wpedantic -Werror)
 
 # The installed SDK (`cmake --install BUILD --prefix PREFIX`): the static library, the public headers and a CMake
 # package, so that an integrator's build says find_package(hmdtrack) and links hmdtrack::hmdtrack
@@ -59,6 +82,11 @@ if(HMDTRACK_INSTALL)
   include(CMakePackageConfigHelpers)
   set(_hmd_cmake_dir "${CMAKE_INSTALL_LIBDIR}/cmake/hmdtrack")
   install(TARGETS hmdtrack EXPORT hmdtrackTargets ARCHIVE DESTINATION "${CMAKE_INSTALL_LIBDIR}")
+  if(HMDTRACK_BUILD_C_API)
+    # Found at run time beside libonnxruntime where this build found it; an integrator shipping both sets its own.
+    set_target_properties(hmdtrack_c PROPERTIES INSTALL_RPATH "${HMDTRACK_RPATH}")
+    install(TARGETS hmdtrack_c EXPORT hmdtrackTargets LIBRARY DESTINATION "${CMAKE_INSTALL_LIBDIR}")
+  endif()
   install(DIRECTORY include/hmdtrack DESTINATION "${CMAKE_INSTALL_INCLUDEDIR}")
   install(EXPORT hmdtrackTargets NAMESPACE hmdtrack:: DESTINATION "${_hmd_cmake_dir}")
   # The ONNX Runtime this build linked, the package's default where the integrator names none.

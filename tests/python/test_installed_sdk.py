@@ -1,7 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """The installed C++ SDK as an integrator's build uses it: `cmake --install` of the C++ build, samples/cpp
 configured against the install with find_package(hmdtrack), built, and run on the bundled recording — its z
-the replay Tracker's, its neutral hold the recording's."""
+the replay Tracker's, its neutral hold the recording's; and samples/c compiled by the C compiler alone against
+the installed C ABI (libhmdtrack_c.so.1), giving the same."""
 
 from __future__ import annotations
 
@@ -26,7 +27,8 @@ def installed(tmp_path_factory):
     if not (BUILD / "CMakeCache.txt").exists():
         pytest.fail(f"{BUILD}: no C++ build to install from; `make test-python` (or `make test-cpp`) makes it")
     root = tmp_path_factory.mktemp("sdk")
-    built = cmake("--build", str(BUILD), "--target", "hmdtrack")  # the library of these sources, not a stale one
+    # The libraries of these sources, not stale ones.
+    built = cmake("--build", str(BUILD), "--target", "hmdtrack", "hmdtrack_c")
     assert built.returncode == 0, built.stdout + built.stderr
     done = cmake("--install", str(BUILD), "--prefix", str(root / "prefix"))
     assert done.returncode == 0, done.stdout + done.stderr
@@ -44,6 +46,11 @@ def test_the_installed_package_has_the_library_headers_and_cmake_files(installed
     prefix = installed / "prefix"
     assert (prefix / "lib" / "libhmdtrack.a").is_file()
     assert (prefix / "include" / "hmdtrack" / "hmdtrack.hpp").is_file()
+    assert (prefix / "include" / "hmdtrack" / "hmdtrack.h").is_file()
+    assert (prefix / "lib" / "libhmdtrack_c.so").resolve().name.startswith("libhmdtrack_c.so.1.")
+    soname = subprocess.run(["readelf", "-d", str(prefix / "lib" / "libhmdtrack_c.so.1")], capture_output=True,
+                            text=True, check=True).stdout
+    assert "Library soname: [libhmdtrack_c.so.1]" in soname
     for name in ("hmdtrackConfig.cmake", "hmdtrackConfigVersion.cmake", "hmdtrackTargets.cmake",
                  "FindOnnxRuntime.cmake", "FindOpenCVCore.cmake"):
         assert (prefix / "lib" / "cmake" / "hmdtrack" / name).is_file(), name
@@ -61,22 +68,51 @@ def test_a_program_built_against_the_installed_sdk_tracks_as_the_replay_tracker(
     track = str(build / "track")
     run = subprocess.run([track, str(default_model), "--recording", str(real_recording)], capture_output=True,
                          text=True, timeout=120)
-    assert run.returncode == 0, run.stderr
-    rows = [line.split() for line in run.stdout.splitlines()]
-    expected = list(hmdtrack.Tracker(str(real_recording), str(default_model)))
-    assert [int(r[0]) for r in rows] == [e.timestamp for e in expected]
-    hold_end = hmdtrack.RecordingReader(str(real_recording)).neutral_hold_end
-    assert [r[1] == "1" for r in rows] == [e.timestamp < hold_end for e in expected]
-    # z printed to float precision (9 significant digits): the replay tracker's, as the live tracker's is.
-    z = np.array([[float(v) for v in r[2:]] for r in rows])
-    np.testing.assert_allclose(z, np.stack([e.z for e in expected]), atol=1e-6)
-    assert "neutral hold done" in run.stderr and "headset frames out: 52" in run.stderr
+    check_track_output(run, real_recording, default_model)
     # Bad arguments and a model that is not there: a usage message, or the SDK's error naming the path.
     usage = subprocess.run([track, str(default_model)], capture_output=True, text=True, timeout=60)
     assert usage.returncode == 2 and usage.stderr.startswith("usage: track MODEL")
     missing = subprocess.run([track, str(installed / "nope"), "--recording", str(real_recording)],
                              capture_output=True, text=True, timeout=60)
     assert missing.returncode == 1 and f"{installed / 'nope'}: not a folder" in missing.stderr
+
+
+def check_track_output(run: subprocess.CompletedProcess, recording, model) -> None:
+    """`track`'s lines (timestamp, hold flag, z) are the replay Tracker's results."""
+    assert run.returncode == 0, run.stderr
+    rows = [line.split() for line in run.stdout.splitlines()]
+    expected = list(hmdtrack.Tracker(str(recording), str(model)))
+    assert [int(r[0]) for r in rows] == [e.timestamp for e in expected]
+    hold_end = hmdtrack.RecordingReader(str(recording)).neutral_hold_end
+    assert [r[1] == "1" for r in rows] == [e.timestamp < hold_end for e in expected]
+    # z printed to float precision (9 significant digits): the replay tracker's, as the live tracker's is.
+    z = np.array([[float(v) for v in r[2:]] for r in rows])
+    np.testing.assert_allclose(z, np.stack([e.z for e in expected]), atol=1e-6)
+    assert "neutral hold done" in run.stderr and "headset frames out: 52" in run.stderr
+
+
+def test_a_c_program_compiled_against_the_installed_c_abi_tracks_as_the_replay_tracker(installed, real_recording,
+                                                                                    default_model):
+    prefix = installed / "prefix"
+    track = installed / "track_c"
+    # What a C integrator types: the C compiler, the header, the shared library; no C++ and no CMake.
+    compiled = subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror",
+                               str(REPO / "samples" / "c" / "track.c"), f"-I{prefix / 'include'}",
+                               f"-L{prefix / 'lib'}", "-lhmdtrack_c", f"-Wl,-rpath,{prefix / 'lib'}", "-o", str(track)],
+                              capture_output=True, text=True, timeout=120)
+    assert compiled.returncode == 0, compiled.stderr
+    needed = subprocess.run(["readelf", "-d", str(track)], capture_output=True, text=True, check=True).stdout
+    assert "[libhmdtrack_c.so.1]" in needed and "libstdc++" not in needed  # the C++ runtime is the library's
+    run = subprocess.run([str(track), str(default_model), "--recording", str(real_recording)], capture_output=True,
+                         text=True, timeout=120)
+    check_track_output(run, real_recording, default_model)
+    missing = subprocess.run([str(track), str(installed / "nope"), "--recording", str(real_recording)],
+                             capture_output=True, text=True, timeout=60)
+    assert missing.returncode == 1 and f"{installed / 'nope'}: not a folder" in missing.stderr
+    assert missing.stderr.startswith("track: hmdtrack_live_create_replay: ")
+    usage = subprocess.run([str(track), str(default_model), "--v4l2", "nose=/dev/video0"], capture_output=True,
+                           text=True, timeout=60)
+    assert usage.returncode == 2 and usage.stderr.startswith("usage: track MODEL")
 
 
 def test_an_integrators_own_onnxruntime_root_is_the_one_the_package_looks_in(installed, tmp_path):

@@ -106,6 +106,10 @@ class Regressor {
   int y_dim_;
 };
 
+/// @brief How sure the encoder is of a code: exp(−mean_i σ_i²) over y's n dimensions, σ = exp(log σ_y) — 1
+/// when its posterior is a point, e⁻¹ ≈ 0.37 when it is as wide as the prior N(0, I) (docs/tracker.md).
+float posterior_confidence(const float* log_sigma, int n);
+
 /// @brief Version string of the ONNX Runtime library in use (not of the headers built against).
 std::string onnxruntime_version();
 

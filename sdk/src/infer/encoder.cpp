@@ -1,6 +1,7 @@
 // SPDX-License-Identifier: Apache-2.0
 #include <algorithm>
 #include <array>
+#include <cmath>
 #include <cstdio>
 #include <mutex>
 
@@ -450,6 +451,12 @@ void affine(const float* A, const float* y, const float* b, float* z, std::size_
 
 void Regressor::apply(const float* y, float* z) const {
   affine(A_.data(), y, b_.data(), z, b_.size(), static_cast<std::size_t>(y_dim_));  // eq. 9's A_{y→z}
+}
+
+float posterior_confidence(const float* log_sigma, int n) {
+  float var = 0;  // Σ σ², σ² = exp(2 log σ), in float: a mean of 256 needs no more
+  for (int i = 0; i < n; ++i) var += std::exp(2.0f * log_sigma[i]);
+  return std::exp(-var / static_cast<float>(std::max(n, 1)));
 }
 
 const std::string& Encoder::provider() const { return impl_->provider; }

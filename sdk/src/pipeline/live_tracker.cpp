@@ -411,14 +411,10 @@ struct LiveTracker::Impl {
     idle_slots[static_cast<std::size_t>(idle_count++)] = slot;  // its outputs are copied: it may be staged into
     regressor.apply(out.y.data(), out.z.data());
     const Timestamp t3 = monotonic_now();
-    float var = 0;  // Σ σ², σ² = exp(2 log σ), in float: a mean of 256 needs no more
     bool finite = true;
-    for (int i = 0; i < ny; ++i) {
-      var += std::exp(2.0f * out.log_sigma[i]);
-      finite = finite && std::isfinite(out.y[i]);
-    }
+    for (int i = 0; i < ny; ++i) finite = finite && std::isfinite(out.y[i]);
     for (int i = 0; i < regressor.z_dim(); ++i) finite = finite && std::isfinite(out.z[i]);
-    out.confidence = std::exp(-var / static_cast<float>(std::max(ny, 1)));
+    out.confidence = posterior_confidence(out.log_sigma.data(), ny);
     out.is_valid = finite && std::isfinite(out.confidence) && out.confidence >= options.min_confidence;
     out.neutral_hold = st.neutral;
     out.y_dim = ny;
