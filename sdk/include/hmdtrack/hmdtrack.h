@@ -12,6 +12,8 @@
  *   exported symbol is versioned HMDTRACK_1 and only `hmdtrack_*` symbols are exported.
  * - Structs the caller fills or receives start with `struct_size` (set it to `sizeof` the struct as your
  *   header has it): a later release may append fields, and reads or writes only the ones your size covers.
+ *   The camera descriptions, passed as arrays, have no struct_size: they are fixed for ABI 1 (a release that
+ *   needs more adds a create function).
  * - Enumerations may gain values; a caller treats an unknown status as an error.
  *
  * Errors: every call that can fail returns an hmdtrack_status. A negative status is an error, and
