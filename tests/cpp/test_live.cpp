@@ -601,3 +601,35 @@ TEST(PushSource, RefusesWhatWasNotDeclared) {
   EXPECT_THROW(push.push(CameraRole::mouth, pixels, 2, 1), Error);  // stride shorter than a row
   EXPECT_TRUE(push.push(CameraRole::mouth, pixels, 4, 1));
 }
+
+TEST(PushSource, FinishesAfterTheEndOfStreamOnceThePushesRunningThenHaveDelivered) {
+  PushSource push({{CameraRole::mouth, 4, 4, PixelFormat::gray8, 90.0}});
+  std::uint8_t pixels[16] = {};
+  std::promise<void> entered, let_go;
+  std::shared_future<void> go = let_go.get_future().share();
+  std::atomic<int> delivered{0};
+  push.start([&](FrameRef) {  // the first frame's delivery blocks, as a full queue's back-pressure would
+    if (delivered++ == 0) {
+      entered.set_value();
+      go.wait();
+    }
+  });
+  EXPECT_FALSE(push.finished());
+  std::thread camera([&] { EXPECT_TRUE(push.push(CameraRole::mouth, pixels, 4, 1)); });
+  entered.get_future().wait();
+  push.end_of_stream();
+  EXPECT_FALSE(push.finished());  // a push is still delivering: its frame is not in the queue yet
+  EXPECT_FALSE(push.push(CameraRole::mouth, pixels, 4, 2));  // after the end: not delivered
+  Frame lent;
+  lent.role = CameraRole::mouth;
+  lent.width = lent.height = lent.stride = 4;
+  lent.data = pixels;
+  int released = 0;
+  EXPECT_FALSE(push.push_lent(lent, [](void* n) { ++*static_cast<int*>(n); }, &released));
+  EXPECT_EQ(released, 1);  // handed back at once
+  let_go.set_value();
+  camera.join();
+  EXPECT_TRUE(push.finished());
+  EXPECT_EQ(delivered.load(), 1);
+  EXPECT_EQ(push.stats().delivered, 1u);
+}
