@@ -207,6 +207,32 @@ void write_live(const hmdtrack::LiveResult& in, hmdtrack_result* r) {
   copy_codes(r, {in.z.data(), in.y.data(), in.log_sigma.data(), in.z_dim, in.y_dim});
 }
 
+/// The three headset cameras a live tracker is created with, checked (`*out` cleared first): each a headset role
+/// once, a positive size and rate, a known format. The camera structs of push and V4L2 share these fields.
+template <class Camera>
+std::vector<Camera> headset_cameras(const Camera* cameras, std::size_t count, const char* model, hmdtrack_live** out) {
+  require(out, "out");
+  *out = nullptr;
+  require(cameras, "cameras");
+  require(model, "model");
+  if (count != 3) invalid("count is " + std::to_string(count) + ", expected the 3 headset cameras");
+  std::vector<CameraRole> seen;
+  for (std::size_t i = 0; i < count; ++i) {
+    const Camera& c = cameras[i];
+    const CameraRole role = role_of(c.role);
+    if (std::find(seen.begin(), seen.end(), role) != seen.end()) {
+      invalid("cameras[" + std::to_string(i) + "]: role '" + std::string(hmdtrack::to_string(role)) + "' twice");
+    }
+    seen.push_back(role);
+    if (c.width <= 0 || c.height <= 0 || !(c.rate_hz > 0)) {
+      invalid("cameras[" + std::to_string(i) + "]: " + std::to_string(c.width) + "x" + std::to_string(c.height) + " at " +
+              std::to_string(c.rate_hz) + " Hz, expected a positive size and rate");
+    }
+    format_of(c.format);
+  }
+  return std::vector<Camera>(cameras, cameras + count);
+}
+
 hmdtrack_live* make_live(std::unique_ptr<hmdtrack::FrameSource> source, const char* model, const Options& options) {
   auto live = std::make_unique<hmdtrack_live>();
   live->push = dynamic_cast<hmdtrack::PushSource*>(source.get());
@@ -324,26 +350,11 @@ void hmdtrack_replay_close(hmdtrack_replay* replay) { delete replay; }
 hmdtrack_status hmdtrack_live_create_push(const hmdtrack_camera* cameras, size_t count, const char* model,
                                           const hmdtrack_options* options, hmdtrack_live** out) {
   return guarded(__func__, [&] {
-    require(out, "out");
-    *out = nullptr;
-    require(cameras, "cameras");
-    require(model, "model");
-    if (count != 3) invalid("count is " + std::to_string(count) + ", expected the 3 headset cameras");
     std::vector<hmdtrack::SourceCamera> cams;
-    for (std::size_t i = 0; i < count; ++i) {
-      const hmdtrack_camera& c = cameras[i];
-      const CameraRole role = role_of(c.role);
-      for (const auto& seen : cams) {
-        if (seen.role == role) invalid("cameras[" + std::to_string(i) + "]: role '" + std::string(hmdtrack::to_string(role)) + "' twice");
-      }
-      if (c.width <= 0 || c.height <= 0 || !(c.rate_hz > 0)) {
-        invalid("cameras[" + std::to_string(i) + "]: " + std::to_string(c.width) + "x" + std::to_string(c.height) + " at " +
-                std::to_string(c.rate_hz) + " Hz, expected a positive size and rate");
-      }
-      cams.push_back({role, c.width, c.height, format_of(c.format), c.rate_hz});
+    for (const hmdtrack_camera& c : headset_cameras(cameras, count, model, out)) {
+      cams.push_back({role_of(c.role), c.width, c.height, format_of(c.format), c.rate_hz});
     }
-    const Options o = read_options(options);
-    *out = make_live(std::make_unique<hmdtrack::PushSource>(std::move(cams)), model, o);
+    *out = make_live(std::make_unique<hmdtrack::PushSource>(std::move(cams)), model, read_options(options));
     return HMDTRACK_OK;
   });
 }
@@ -351,14 +362,9 @@ hmdtrack_status hmdtrack_live_create_push(const hmdtrack_camera* cameras, size_t
 hmdtrack_status hmdtrack_live_create_v4l2(const hmdtrack_v4l2_camera* cameras, size_t count, const char* model,
                                           const hmdtrack_options* options, hmdtrack_live** out) {
   return guarded(__func__, [&] {
-    require(out, "out");
-    *out = nullptr;
-    require(cameras, "cameras");
-    require(model, "model");
-    if (count != 3) invalid("count is " + std::to_string(count) + ", expected the 3 headset cameras");
     std::vector<hmdtrack::V4l2Camera> cams;
-    for (std::size_t i = 0; i < count; ++i) {
-      const hmdtrack_v4l2_camera& c = cameras[i];
+    std::size_t i = 0;
+    for (const hmdtrack_v4l2_camera& c : headset_cameras(cameras, count, model, out)) {
       if (c.device == nullptr) invalid("cameras[" + std::to_string(i) + "].device is NULL");
       hmdtrack::V4l2Camera v;
       v.device = c.device;
@@ -369,9 +375,9 @@ hmdtrack_status hmdtrack_live_create_v4l2(const hmdtrack_v4l2_camera* cameras, s
       v.rate_hz = c.rate_hz;
       if (c.exposure >= 0) v.exposure = c.exposure;
       cams.push_back(std::move(v));
+      ++i;
     }
-    const Options o = read_options(options);
-    *out = make_live(std::make_unique<hmdtrack::V4l2Source>(std::move(cams)), model, o);
+    *out = make_live(std::make_unique<hmdtrack::V4l2Source>(std::move(cams)), model, read_options(options));
     return HMDTRACK_OK;
   });
 }
