@@ -316,7 +316,8 @@ TEST(LiveTracker, PushedFramesAndNoAllocationPerFrame) {
   // the bare encoder, the same number per run must be all the pipeline allocates.
   ModelPackage package = ModelPackage::load(kModel);
   Encoder bare(package, options.encoder);
-  for (int k = 0; k < 5; ++k) bare.run();
+  for (int k = 0; k < 20; ++k) bare.run();  // warmed up as the pipeline was (a TSan run on a loaded machine
+                                            // once counted 5 more in 40 runs after 5 warm-up runs)
   g_allocations = 0;
   g_counting = true;
   for (int k = 0; k < 40; ++k) bare.run();
