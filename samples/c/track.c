@@ -38,7 +38,7 @@ static int parse_device(const char* arg, hmdtrack_v4l2_camera* camera) {
   if (eq == NULL) return 0;
   for (k = 0; k < 3; ++k) {
     if ((size_t)(eq - arg) == strlen(roles[k]) && strncmp(arg, roles[k], strlen(roles[k])) == 0) {
-      camera->role = (hmdtrack_role)k;
+      camera->role = k; /* an hmdtrack_role */
       camera->device = eq + 1;
       return 1;
     }

@@ -89,7 +89,7 @@ std::string last_error() { return hmdtrack_last_error(); }
 
 /// Every headset frame of the bundled recording, in timestamp order across the cameras (as replay delivers).
 struct Pushed {
-  hmdtrack_role role;
+  int32_t role;  // an hmdtrack_role
   int64_t timestamp;
   hmdtrack::Image image;
 };
@@ -100,7 +100,7 @@ std::vector<Pushed> recording_frames(std::array<hmdtrack_camera, 3>& cameras) {
   for (hmdtrack::CameraRole role : hmdtrack::kHeadsetRoles) {
     const std::size_t cam = rec.camera_for_role(role);
     const auto& c = rec.cameras()[cam];
-    const auto r = static_cast<hmdtrack_role>(static_cast<int>(role));
+    const int32_t r = static_cast<int32_t>(role);
     cameras[static_cast<std::size_t>(role)] = {r, c.width, c.height, HMDTRACK_FORMAT_GRAY8, c.rate_hz};
     for (std::size_t k = 0; k < rec.frames(cam).size(); ++k) {
       Pushed p{r, rec.frames(cam)[k].timestamp, {}};
@@ -119,8 +119,8 @@ TEST(CApi, VersionsAndStatusNames) {
   EXPECT_EQ(hmdtrack_version(), hmdtrack::version());
   EXPECT_STREQ(hmdtrack_status_name(HMDTRACK_END), "HMDTRACK_END");
   EXPECT_STREQ(hmdtrack_status_name(HMDTRACK_ERROR_BUFFER_TOO_SMALL), "HMDTRACK_ERROR_BUFFER_TOO_SMALL");
-  EXPECT_STREQ(hmdtrack_status_name(static_cast<hmdtrack_status>(77)), "unknown status");
-  static_assert(sizeof(hmdtrack_role) == 4 && sizeof(hmdtrack_status) == 4 && sizeof(hmdtrack_pixel_format) == 4);
+  EXPECT_STREQ(hmdtrack_status_name(static_cast<hmdtrack_status>(77)), "unknown status");  // within its 32 bits
+  static_assert(sizeof(hmdtrack_status) == 4);  // returned by value: 32 bits, whatever the compiler
 }
 
 TEST(CApi, OptionsInitWritesOnlyWhatTheCallersStructHolds) {
@@ -361,7 +361,7 @@ TEST(CApi, BadPushesAndCallsOfTheWrongStateAreRefused) {
   EXPECT_EQ(hmdtrack_live_create_push(twice.data(), 3, kModel.c_str(), &o, &live), HMDTRACK_ERROR_INVALID_ARGUMENT);
   EXPECT_EQ(last_error(), "hmdtrack_live_create_push: cameras[2]: role 'eye_left' twice");
   std::array<hmdtrack_camera, 3> odd = cameras;
-  odd[1].format = static_cast<hmdtrack_pixel_format>(9);
+  odd[1].format = 9;
   EXPECT_EQ(hmdtrack_live_create_push(odd.data(), 3, kModel.c_str(), &o, &live), HMDTRACK_ERROR_INVALID_ARGUMENT);
   EXPECT_NE(last_error().find("pixel format 9"), std::string::npos) << last_error();
   odd = cameras;
@@ -376,10 +376,10 @@ TEST(CApi, BadPushesAndCallsOfTheWrongStateAreRefused) {
   EXPECT_EQ(hmdtrack_live_push(live, f.role, f.image.data(), stride, f.timestamp, 0), HMDTRACK_NOT_DELIVERED);
   ASSERT_EQ(hmdtrack_live_start(live), HMDTRACK_OK);
   std::atomic<int> released{0};
-  EXPECT_EQ(hmdtrack_live_push(live, static_cast<hmdtrack_role>(3), f.image.data(), stride, f.timestamp, 0),
+  EXPECT_EQ(hmdtrack_live_push(live, 3, f.image.data(), stride, f.timestamp, 0),
             HMDTRACK_ERROR_INVALID_ARGUMENT);
   EXPECT_NE(last_error().find("role 3 is not a headset camera"), std::string::npos) << last_error();
-  EXPECT_EQ(hmdtrack_live_push_lent(live, static_cast<hmdtrack_role>(-1), f.image.data(), stride, f.timestamp, 0,
+  EXPECT_EQ(hmdtrack_live_push_lent(live, -1, f.image.data(), stride, f.timestamp, 0,
                                     count_release, &released),
             HMDTRACK_ERROR_INVALID_ARGUMENT);
   EXPECT_EQ(released.load(), 1);  // a refused lent frame is handed back
@@ -430,7 +430,7 @@ TEST(CApi, AReplayedLiveTrackerGivesTheReplaysResults) {
 TEST(CApi, AV4l2CameraThatCannotBeOpenedIsNamed) {
   std::array<hmdtrack_v4l2_camera, 3> cams{};
   const char* devices[3] = {"/nonexistent/video0", "/nonexistent/video1", "/nonexistent/video2"};
-  for (int k = 0; k < 3; ++k) cams[static_cast<std::size_t>(k)] = {devices[k], static_cast<hmdtrack_role>(k), 128, 128, HMDTRACK_FORMAT_GRAY8, 90.0, -1};
+  for (int k = 0; k < 3; ++k) cams[static_cast<std::size_t>(k)] = {devices[k], k, 128, 128, HMDTRACK_FORMAT_GRAY8, 90.0, -1};
   hmdtrack_live* live = nullptr;
   EXPECT_EQ(hmdtrack_live_create_v4l2(cams.data(), 3, kModel.c_str(), nullptr, &live), HMDTRACK_ERROR);
   EXPECT_NE(last_error().find("/nonexistent/video0"), std::string::npos) << last_error();

@@ -14,7 +14,9 @@
  *   header has it): a later release may append fields, and reads or writes only the ones your size covers.
  *   The camera descriptions, passed as arrays, have no struct_size: they are fixed for ABI 1 (a release that
  *   needs more adds a create function).
- * - Enumerations may gain values; a caller treats an unknown status as an error.
+ * - Enumerations may gain values; a caller treats an unknown status as an error. Roles and pixel formats travel
+ *   as int32_t (an hmdtrack_role, an hmdtrack_pixel_format), so that any value a caller passes is defined and
+ *   refused by name when it is not one of them.
  *
  * Errors: every call that can fail returns an hmdtrack_status. A negative status is an error, and
  * hmdtrack_last_error() gives its message (the file, field or argument, and what was expected) on the thread
@@ -188,20 +190,20 @@ typedef struct hmdtrack_live hmdtrack_live;
 
 /** A camera the caller will push frames of. */
 typedef struct hmdtrack_camera {
-  hmdtrack_role role;
+  int32_t role; /**< an hmdtrack_role */
   int32_t width;
   int32_t height;
-  hmdtrack_pixel_format format;
+  int32_t format; /**< an hmdtrack_pixel_format */
   double rate_hz;
 } hmdtrack_camera;
 
 /** A V4L2 camera to open (Linux). exposure < 0 leaves the device's own. */
 typedef struct hmdtrack_v4l2_camera {
   const char* device;
-  hmdtrack_role role;
+  int32_t role; /**< an hmdtrack_role */
   int32_t width;
   int32_t height;
-  hmdtrack_pixel_format format;
+  int32_t format; /**< an hmdtrack_pixel_format */
   double rate_hz;
   int32_t exposure;
 } hmdtrack_v4l2_camera;
@@ -234,11 +236,11 @@ HMDTRACK_C_API void hmdtrack_live_destroy(hmdtrack_live* live);
 
 /** Copies one frame in (rows of `stride` bytes) and delivers it; device_ns is the camera's timestamp, host_ns
  * the host monotonic clock at capture (0: now). HMDTRACK_NOT_DELIVERED when not taken. Any thread. */
-HMDTRACK_C_API hmdtrack_status hmdtrack_live_push(hmdtrack_live* live, hmdtrack_role role, const void* data,
+HMDTRACK_C_API hmdtrack_status hmdtrack_live_push(hmdtrack_live* live, int32_t role, const void* data,
                                                   int32_t stride, int64_t device_ns, int64_t host_ns);
 /** Lends memory instead of copying it (zero-copy): `release(context)` runs, on some thread of the library's,
  * once the pipeline lets go of it, and also when the frame is refused or not delivered. */
-HMDTRACK_C_API hmdtrack_status hmdtrack_live_push_lent(hmdtrack_live* live, hmdtrack_role role, const void* data,
+HMDTRACK_C_API hmdtrack_status hmdtrack_live_push_lent(hmdtrack_live* live, int32_t role, const void* data,
                                                        int32_t stride, int64_t device_ns, int64_t host_ns,
                                                        void (*release)(void* context), void* context);
 /** No more frames will be pushed: once every pushed frame has gone through, next() returns HMDTRACK_END and

@@ -85,7 +85,7 @@ hmdtrack_status guarded(const char* function, Body&& body) noexcept {
   }
 }
 
-CameraRole role_of(hmdtrack_role role) {
+CameraRole role_of(std::int32_t role) {
   switch (role) {
     case HMDTRACK_ROLE_MOUTH: return CameraRole::mouth;
     case HMDTRACK_ROLE_EYE_LEFT: return CameraRole::eye_left;
@@ -95,7 +95,7 @@ CameraRole role_of(hmdtrack_role role) {
   invalid("role " + std::to_string(static_cast<long long>(role)) + " is not a headset camera (0 mouth, 1 eye_left, 2 eye_right)");
 }
 
-hmdtrack::PixelFormat format_of(hmdtrack_pixel_format format) {
+hmdtrack::PixelFormat format_of(std::int32_t format) {
   switch (format) {
     case HMDTRACK_FORMAT_GRAY8: return hmdtrack::PixelFormat::gray8;
     case HMDTRACK_FORMAT_GRAY16: return hmdtrack::PixelFormat::gray16;
@@ -452,7 +452,7 @@ void hmdtrack_live_destroy(hmdtrack_live* live) {
   delete live;
 }
 
-hmdtrack_status hmdtrack_live_push(hmdtrack_live* live, hmdtrack_role role, const void* data, int32_t stride,
+hmdtrack_status hmdtrack_live_push(hmdtrack_live* live, int32_t role, const void* data, int32_t stride,
                                    int64_t device_ns, int64_t host_ns) {
   return guarded(__func__, [&] {
     hmdtrack::PushSource& push = push_source(require(live, "live"));
@@ -463,7 +463,7 @@ hmdtrack_status hmdtrack_live_push(hmdtrack_live* live, hmdtrack_role role, cons
   });
 }
 
-hmdtrack_status hmdtrack_live_push_lent(hmdtrack_live* live, hmdtrack_role role, const void* data, int32_t stride,
+hmdtrack_status hmdtrack_live_push_lent(hmdtrack_live* live, int32_t role, const void* data, int32_t stride,
                                         int64_t device_ns, int64_t host_ns, void (*release)(void* context),
                                         void* context) {
   bool handed_over = false;  // once PushSource has the frame, it releases it, whatever happens
