@@ -75,9 +75,9 @@ void expect_codes(const hmdtrack_result& r, std::size_t k, float tolerance) {
   EXPECT_EQ(r.timestamp_ns, want.timestamp) << k;
   EXPECT_EQ(r.neutral_hold != 0, want.neutral_hold) << k;
   for (std::size_t i = 0; i < want.z.size(); ++i) ASSERT_NEAR(r.z[i], want.z[i], tolerance) << k << " z " << i;
-  for (std::size_t i = 0; i < want.y.size(); ++i) {
-    ASSERT_NEAR(r.y[i], want.y[i], tolerance) << k << " y " << i;
-    ASSERT_NEAR(r.log_sigma[i], want.log_sigma[i], tolerance) << k << " log_sigma " << i;
+  for (std::size_t i = 0; i < want.y.size(); ++i) {  // the optional buffers, where given
+    if (r.y != nullptr) ASSERT_NEAR(r.y[i], want.y[i], tolerance) << k << " y " << i;
+    if (r.log_sigma != nullptr) ASSERT_NEAR(r.log_sigma[i], want.log_sigma[i], tolerance) << k << " log_sigma " << i;
   }
   for (int role = 0; role < 3; ++role) {
     EXPECT_EQ(r.frame_timestamp_ns[role], want.frame_timestamps[static_cast<std::size_t>(role)]);
@@ -130,6 +130,15 @@ TEST(CApi, OptionsInitWritesOnlyWhatTheCallersStructHolds) {
   const std::size_t older = offsetof(hmdtrack_options, calibration);
   hmdtrack_options_init(reinterpret_cast<hmdtrack_options*>(bytes.data()), older);
   for (std::size_t i = older; i < bytes.size(); ++i) ASSERT_EQ(bytes[i], 0xAB) << i;
+  hmdtrack_options covered;  // what it did write: the fields the size covers, with their defaults
+  std::memcpy(&covered, bytes.data(), older);
+  EXPECT_EQ(covered.struct_size, older);
+  EXPECT_EQ(covered.int8, 0);
+  EXPECT_EQ(covered.intra_op_threads, 0);
+  // And a caller whose struct is too short for struct_size itself is left alone.
+  bytes.fill(0xAB);
+  hmdtrack_options_init(reinterpret_cast<hmdtrack_options*>(bytes.data()), 4);
+  EXPECT_EQ(bytes[0], 0xAB);
   hmdtrack_options o;
   hmdtrack_options_init(&o, sizeof o);
   EXPECT_EQ(o.struct_size, sizeof o);
@@ -137,6 +146,8 @@ TEST(CApi, OptionsInitWritesOnlyWhatTheCallersStructHolds) {
   EXPECT_EQ(o.calibration, nullptr);
   EXPECT_FLOAT_EQ(o.min_confidence, 0.05f);
   EXPECT_EQ(o.inference_cpu, HMDTRACK_AUTO_CPU);
+  EXPECT_EQ(o.lossless, 0);
+  EXPECT_EQ(o.reserved0, 0);
 }
 
 TEST(CApi, ReplayGivesTheCppTrackersResults) {
@@ -185,16 +196,8 @@ TEST(CApi, AResultBufferTooSmallIsRefusedAndLosesNoResult) {
   EXPECT_EQ(hmdtrack_replay_next(replay, &b.r), HMDTRACK_ERROR_INVALID_ARGUMENT);
   b.r.z = b.z.data();
   ASSERT_EQ(hmdtrack_replay_next(replay, &b.r), HMDTRACK_OK);
-  EXPECT_EQ(b.r.sequence, 0u);  // the first result: none was taken by the refused calls
-  Buffers full;
-  full.r = b.r;
-  full.r.log_sigma = full.log_sigma.data();
-  std::copy(b.z.begin(), b.z.end(), full.z.begin());
-  std::copy(b.y.begin(), b.y.end(), full.y.begin());
-  std::copy(expected()[0].log_sigma.begin(), expected()[0].log_sigma.end(), full.log_sigma.begin());
-  full.r.z = full.z.data();
-  full.r.y = full.y.data();
-  expect_codes(full.r, 0, 0.0f);
+  expect_codes(b.r, 0, 0.0f);  // the first headset frame's: none was taken by the refused calls (log_sigma unasked)
+  EXPECT_EQ(b.r.log_sigma, nullptr);
   hmdtrack_replay_close(replay);
 }
 
@@ -295,8 +298,8 @@ TEST(CApi, PushedFramesGiveTheReplaysResultsAndTheStreamEnds) {
     for (std::size_t k = 0; k < frames.size(); ++k) {
       const Pushed& f = frames[k];
       const int32_t stride = static_cast<int32_t>(f.image.stride());
-      const hmdtrack_status s = k % 2 == 0 ? hmdtrack_live_push(live, f.role, f.image.data(), stride, f.timestamp, 0)
-                                           : hmdtrack_live_push_lent(live, f.role, f.image.data(), stride, f.timestamp, 0,
+      const hmdtrack_status s = k % 2 == 0 ? hmdtrack_live_push(live, f.role, f.image.data(), f.image.size_bytes(), stride, f.timestamp, 0)
+                                           : hmdtrack_live_push_lent(live, f.role, f.image.data(), f.image.size_bytes(), stride, f.timestamp, 0,
                                                                      count_release, &released);
       ASSERT_EQ(s, HMDTRACK_OK) << k << " " << last_error();
     }
@@ -339,9 +342,9 @@ TEST(CApi, PushedFramesGiveTheReplaysResultsAndTheStreamEnds) {
   // After the end: pushes are not delivered, and a lent frame is handed back at once.
   const Pushed& f = frames[0];
   const int stride = static_cast<int>(f.image.stride());
-  EXPECT_EQ(hmdtrack_live_push(live, f.role, f.image.data(), stride, f.timestamp, 0), HMDTRACK_NOT_DELIVERED);
+  EXPECT_EQ(hmdtrack_live_push(live, f.role, f.image.data(), f.image.size_bytes(), stride, f.timestamp, 0), HMDTRACK_NOT_DELIVERED);
   const int before = released.load();
-  EXPECT_EQ(hmdtrack_live_push_lent(live, f.role, f.image.data(), stride, f.timestamp, 0, count_release, &released),
+  EXPECT_EQ(hmdtrack_live_push_lent(live, f.role, f.image.data(), f.image.size_bytes(), stride, f.timestamp, 0, count_release, &released),
             HMDTRACK_NOT_DELIVERED);
   EXPECT_EQ(released.load(), before + 1);
   EXPECT_EQ(hmdtrack_live_stop(live), HMDTRACK_OK);
@@ -373,22 +376,30 @@ TEST(CApi, BadPushesAndCallsOfTheWrongStateAreRefused) {
   const Pushed& f = frames[0];
   const int stride = static_cast<int>(f.image.stride());
   // Not started yet: not delivered, nothing else happens.
-  EXPECT_EQ(hmdtrack_live_push(live, f.role, f.image.data(), stride, f.timestamp, 0), HMDTRACK_NOT_DELIVERED);
+  EXPECT_EQ(hmdtrack_live_push(live, f.role, f.image.data(), f.image.size_bytes(), stride, f.timestamp, 0), HMDTRACK_NOT_DELIVERED);
   ASSERT_EQ(hmdtrack_live_start(live), HMDTRACK_OK);
   std::atomic<int> released{0};
-  EXPECT_EQ(hmdtrack_live_push(live, 3, f.image.data(), stride, f.timestamp, 0),
+  EXPECT_EQ(hmdtrack_live_push(live, 3, f.image.data(), f.image.size_bytes(), stride, f.timestamp, 0),
             HMDTRACK_ERROR_INVALID_ARGUMENT);
   EXPECT_NE(last_error().find("role 3 is not a headset camera"), std::string::npos) << last_error();
-  EXPECT_EQ(hmdtrack_live_push_lent(live, -1, f.image.data(), stride, f.timestamp, 0,
+  EXPECT_EQ(hmdtrack_live_push_lent(live, -1, f.image.data(), f.image.size_bytes(), stride, f.timestamp, 0,
                                     count_release, &released),
             HMDTRACK_ERROR_INVALID_ARGUMENT);
   EXPECT_EQ(released.load(), 1);  // a refused lent frame is handed back
-  EXPECT_EQ(hmdtrack_live_push(live, f.role, f.image.data(), 3, f.timestamp, 0), HMDTRACK_ERROR);
+  EXPECT_EQ(hmdtrack_live_push(live, f.role, f.image.data(), f.image.size_bytes(), 3, f.timestamp, 0), HMDTRACK_ERROR);
   EXPECT_NE(last_error().find("stride 3 is less than a row of"), std::string::npos) << last_error();
-  EXPECT_EQ(hmdtrack_live_push_lent(live, f.role, f.image.data(), 3, f.timestamp, 0, count_release, &released),
+  EXPECT_EQ(hmdtrack_live_push_lent(live, f.role, f.image.data(), f.image.size_bytes(), 3, f.timestamp, 0, count_release, &released),
             HMDTRACK_ERROR);
   EXPECT_EQ(released.load(), 2);
-  EXPECT_EQ(hmdtrack_live_push(live, f.role, nullptr, stride, f.timestamp, 0), HMDTRACK_ERROR_INVALID_ARGUMENT);
+  EXPECT_EQ(hmdtrack_live_push(live, f.role, nullptr, 0, stride, f.timestamp, 0), HMDTRACK_ERROR_INVALID_ARGUMENT);
+  const std::size_t short_by_one = f.image.size_bytes() - 1;  // the last row one byte short
+  EXPECT_EQ(hmdtrack_live_push(live, f.role, f.image.data(), short_by_one, stride, f.timestamp, 0), HMDTRACK_ERROR);
+  EXPECT_NE(last_error().find(std::to_string(short_by_one) + " bytes, a "), std::string::npos) << last_error();
+  EXPECT_NE(last_error().find("needs " + std::to_string(f.image.size_bytes())), std::string::npos) << last_error();
+  EXPECT_EQ(hmdtrack_live_push_lent(live, f.role, f.image.data(), short_by_one, stride, f.timestamp, 0, count_release,
+                                    &released),
+            HMDTRACK_ERROR);
+  EXPECT_EQ(released.load(), 3);
   EXPECT_EQ(hmdtrack_live_hold_neutral_for(live, 0), HMDTRACK_ERROR_INVALID_ARGUMENT);
   EXPECT_EQ(last_error(), "hmdtrack_live_hold_neutral_for: duration_ns is 0, expected > 0");
   Buffers b;
@@ -404,36 +415,58 @@ TEST(CApi, BadPushesAndCallsOfTheWrongStateAreRefused) {
 
   // A tracker over a recording takes no pushes.
   ASSERT_EQ(hmdtrack_live_create_replay(kRecording.c_str(), 0, 1.0, kModel.c_str(), &o, &live), HMDTRACK_OK) << last_error();
-  EXPECT_EQ(hmdtrack_live_push(live, f.role, f.image.data(), stride, f.timestamp, 0), HMDTRACK_ERROR_STATE);
+  EXPECT_EQ(hmdtrack_live_push(live, f.role, f.image.data(), f.image.size_bytes(), stride, f.timestamp, 0), HMDTRACK_ERROR_STATE);
   EXPECT_EQ(hmdtrack_live_end_of_stream(live), HMDTRACK_ERROR_STATE);
   hmdtrack_live_destroy(live);
   EXPECT_EQ(hmdtrack_live_create_replay(kRecording.c_str(), 1, 0.0, kModel.c_str(), &o, &live), HMDTRACK_ERROR_INVALID_ARGUMENT);
 }
 
 TEST(CApi, AReplayedLiveTrackerGivesTheReplaysResults) {
-  const hmdtrack_options o = one_thread();
+  const hmdtrack_options o = one_thread(false);  // deterministic replay drops nothing, lossless or not
   hmdtrack_live* live = nullptr;
   ASSERT_EQ(hmdtrack_live_create_replay(kRecording.c_str(), 0, 1.0, kModel.c_str(), &o, &live), HMDTRACK_OK) << last_error();
   ASSERT_EQ(hmdtrack_live_start(live), HMDTRACK_OK) << last_error();
   Buffers b;
+  b.r.y_capacity = 10;  // refused before a result is taken: the next call gets the first one
+  EXPECT_EQ(hmdtrack_live_next(live, &b.r, 10'000'000'000), HMDTRACK_ERROR_BUFFER_TOO_SMALL);
+  EXPECT_EQ(hmdtrack_live_latest(live, &b.r), HMDTRACK_ERROR_BUFFER_TOO_SMALL);
+  b.r.y_capacity = 256;
   std::size_t k = 0;
   hmdtrack_status s;
-  while ((s = hmdtrack_live_next(live, &b.r, 10'000'000'000)) == HMDTRACK_OK) {
+  // INT64_MAX: as long as it takes (waited in slices: now + INT64_MAX ns would overflow the clock).
+  while ((s = hmdtrack_live_next(live, &b.r, std::numeric_limits<int64_t>::max())) == HMDTRACK_OK) {
     expect_codes(b.r, k, 1e-6f);  // the recording's hold marked by the source, as the replay does
     ++k;
   }
   EXPECT_EQ(s, HMDTRACK_END) << last_error();
   EXPECT_EQ(k, expected().size());
+  hmdtrack_live_stats stats{};
+  stats.struct_size = sizeof stats;
+  ASSERT_EQ(hmdtrack_live_stats_get(live, &stats), HMDTRACK_OK);
+  EXPECT_EQ(stats.capture_dropped, 0u);
   hmdtrack_live_destroy(live);
+  live = reinterpret_cast<hmdtrack_live*>(0x1);
+  EXPECT_EQ(hmdtrack_live_create_replay("/nonexistent/recording", 0, 1.0, kModel.c_str(), &o, &live), HMDTRACK_ERROR);
+  EXPECT_EQ(live, nullptr);
+  EXPECT_NE(last_error().find("/nonexistent/recording"), std::string::npos) << last_error();
 }
 
 TEST(CApi, AV4l2CameraThatCannotBeOpenedIsNamed) {
   std::array<hmdtrack_v4l2_camera, 3> cams{};
   const char* devices[3] = {"/nonexistent/video0", "/nonexistent/video1", "/nonexistent/video2"};
   for (int k = 0; k < 3; ++k) cams[static_cast<std::size_t>(k)] = {devices[k], k, 128, 128, HMDTRACK_FORMAT_GRAY8, 90.0, -1};
-  hmdtrack_live* live = nullptr;
+  hmdtrack_live* live = reinterpret_cast<hmdtrack_live*>(0x1);
   EXPECT_EQ(hmdtrack_live_create_v4l2(cams.data(), 3, kModel.c_str(), nullptr, &live), HMDTRACK_ERROR);
+  EXPECT_EQ(live, nullptr);
   EXPECT_NE(last_error().find("/nonexistent/video0"), std::string::npos) << last_error();
+  std::array<hmdtrack_v4l2_camera, 3> bad = cams;
+  bad[2].role = HMDTRACK_ROLE_MOUTH;
+  EXPECT_EQ(hmdtrack_live_create_v4l2(bad.data(), 3, kModel.c_str(), nullptr, &live), HMDTRACK_ERROR_INVALID_ARGUMENT);
+  EXPECT_EQ(last_error(), "hmdtrack_live_create_v4l2: cameras[2]: role 'mouth' twice");
+  bad = cams;
+  bad[0].rate_hz = std::numeric_limits<double>::infinity();
+  EXPECT_EQ(hmdtrack_live_create_v4l2(bad.data(), 3, kModel.c_str(), nullptr, &live), HMDTRACK_ERROR_INVALID_ARGUMENT);
+  EXPECT_NE(last_error().find("expected a positive size and rate"), std::string::npos) << last_error();
   cams[1].device = nullptr;
   EXPECT_EQ(hmdtrack_live_create_v4l2(cams.data(), 3, kModel.c_str(), nullptr, &live), HMDTRACK_ERROR_INVALID_ARGUMENT);
   EXPECT_EQ(last_error(), "hmdtrack_live_create_v4l2: cameras[1].device is NULL");

@@ -603,6 +603,45 @@ TEST(PushSource, RefusesWhatWasNotDeclared) {
   EXPECT_TRUE(push.push(CameraRole::mouth, pixels, 4, 1));
 }
 
+TEST(PushSource, NumbersCopiedAndLentFramesInOneSequenceAndStopsOnlyWhenNoPushRuns) {
+  PushSource push({{CameraRole::mouth, 4, 4, PixelFormat::gray8, 90.0}});
+  std::uint8_t pixels[16] = {};
+  std::vector<std::uint64_t> sequence;
+  std::promise<void> entered, let_go;
+  std::shared_future<void> go = let_go.get_future().share();
+  push.start([&](FrameRef f) {
+    sequence.push_back(f->sequence);
+    if (sequence.size() == 4) {  // the fourth delivery blocks, as a full queue's back-pressure would
+      entered.set_value();
+      go.wait();
+    }
+  });
+  Frame lent;
+  lent.role = CameraRole::mouth;
+  lent.width = lent.height = lent.stride = 4;
+  lent.data = pixels;
+  lent.sequence = 99;  // the caller's number is not the source's: replaced
+  EXPECT_TRUE(push.push(CameraRole::mouth, pixels, 4, 1));
+  EXPECT_TRUE(push.push_lent(lent, nullptr, nullptr));
+  EXPECT_TRUE(push.push(CameraRole::mouth, pixels, 4, 3));
+  EXPECT_EQ(sequence, (std::vector<std::uint64_t>{0, 1, 2}));
+  std::thread camera([&] { EXPECT_TRUE(push.push(CameraRole::mouth, pixels, 4, 4)); });
+  entered.get_future().wait();
+  std::atomic<bool> stopped{false};
+  std::thread stopper([&] {
+    push.stop();  // FrameSource's contract: returns once no sink call runs
+    stopped = true;
+  });
+  std::this_thread::sleep_for(50ms);
+  EXPECT_FALSE(stopped.load());  // the fourth push is still in the sink
+  let_go.set_value();
+  stopper.join();
+  camera.join();
+  EXPECT_TRUE(stopped.load());
+  EXPECT_FALSE(push.push(CameraRole::mouth, pixels, 4, 5));  // stopped: not delivered
+  EXPECT_EQ(sequence.size(), 4u);
+}
+
 TEST(PushSource, FinishesAfterTheEndOfStreamOnceThePushesRunningThenHaveDelivered) {
   PushSource push({{CameraRole::mouth, 4, 4, PixelFormat::gray8, 90.0}});
   std::uint8_t pixels[16] = {};

@@ -23,8 +23,10 @@
  * that made the call. Non-negative statuses other than HMDTRACK_OK are outcomes, not errors (the end of a
  * recording, a timeout).
  *
- * Threads: a handle's functions may be called from any thread unless said otherwise; create, start, stop
- * and destroy one handle from one thread at a time, and destroy it only when no other call on it is running.
+ * Threads: a handle's functions may be called from any thread unless said otherwise; create, on_result, start,
+ * stop and destroy one handle from one thread at a time, and destroy it only when no other call on it is running.
+ *
+ * The headset cameras are three for ABI 1 (hmdtrack_role); the per-role arrays of the structs are indexed by it.
  */
 #ifndef HMDTRACK_H
 #define HMDTRACK_H
@@ -119,9 +121,13 @@ typedef struct hmdtrack_options {
   float min_confidence;
   /** Live trackers: the inference thread's CPU: HMDTRACK_AUTO_CPU, HMDTRACK_ANY_CPU, or a CPU number. */
   int32_t inference_cpu;
-  /** Live trackers: non-zero makes a full capture queue block push() instead of dropping its oldest frame
-   * (every pushed frame is encoded; for replayed fixtures and tests, not for cameras). */
+  /** Live trackers fed by push(): non-zero makes a full capture queue block push() instead of dropping its
+   * oldest frame (every pushed frame is encoded; for pushed recordings and tests, not for cameras). A recording
+   * replayed deterministically always blocks. */
   int32_t lossless;
+  /** Zero (hmdtrack_options_init sets it): keeps the struct's end on 8 bytes, so that a field appended later is
+   * past the end of this one's sizeof. */
+  int32_t reserved0;
 } hmdtrack_options;
 
 /** Sets struct_size and every field it covers to its default: `hmdtrack_options o; hmdtrack_options_init(&o,
@@ -163,6 +169,8 @@ typedef struct hmdtrack_result {
   int32_t is_valid;
   /** Non-zero: encoded as a frame of the wearer's neutral hold (the session reference). */
   int32_t neutral_hold;
+  /** Written as zero: keeps the struct's end on 8 bytes (see hmdtrack_options.reserved0). */
+  int32_t reserved0;
 } hmdtrack_result;
 
 
@@ -218,7 +226,8 @@ HMDTRACK_C_API hmdtrack_status hmdtrack_live_create_v4l2(const hmdtrack_v4l2_cam
                                                          hmdtrack_live** out);
 /** A tracker replaying a recording as live cameras: `realtime` non-zero delivers each frame at its recorded
  * time scaled by 1 / speed (a slow consumer loses frames, as with a camera), zero every frame at the
- * pipeline's pace. The recording's neutral hold is marked as the wearer's. */
+ * pipeline's pace (none dropped, whatever options.lossless says). The recording's neutral hold is marked as the
+ * wearer's. */
 HMDTRACK_C_API hmdtrack_status hmdtrack_live_create_replay(const char* recording, int32_t realtime, double speed,
                                                            const char* model, const hmdtrack_options* options,
                                                            hmdtrack_live** out);
@@ -234,21 +243,26 @@ HMDTRACK_C_API hmdtrack_status hmdtrack_live_stop(hmdtrack_live* live);
 /** Stops it if running, then frees it. NULL is a no-op. */
 HMDTRACK_C_API void hmdtrack_live_destroy(hmdtrack_live* live);
 
-/** Copies one frame in (rows of `stride` bytes) and delivers it; device_ns is the camera's timestamp, host_ns
- * the host monotonic clock at capture (0: now). HMDTRACK_NOT_DELIVERED when not taken. Any thread. */
-HMDTRACK_C_API hmdtrack_status hmdtrack_live_push(hmdtrack_live* live, int32_t role, const void* data,
+/** Copies one frame in and delivers it: `size` bytes at `data`, rows of `stride` bytes (at least the camera's
+ * height rows: (height − 1) × stride + a row's bytes); device_ns is the camera's timestamp, host_ns the host
+ * monotonic clock at capture (0: now). HMDTRACK_NOT_DELIVERED when not taken. Any thread. */
+HMDTRACK_C_API hmdtrack_status hmdtrack_live_push(hmdtrack_live* live, int32_t role, const void* data, size_t size,
                                                   int32_t stride, int64_t device_ns, int64_t host_ns);
-/** Lends memory instead of copying it (zero-copy): `release(context)` runs, on some thread of the library's,
- * once the pipeline lets go of it, and also when the frame is refused or not delivered. */
+/** Lends memory instead of copying it (zero-copy): `release(context)` runs once the pipeline lets go of the
+ * frame, exactly once, also when the frame is refused or not delivered. It may run on any thread and before
+ * the call that lent it returns: in this call (refused, not delivered, every buffer in use), in another
+ * camera's push (a full queue dropping its oldest frame), in the pipeline's threads, or in stop and destroy —
+ * so it must not take a lock held around a push. */
 HMDTRACK_C_API hmdtrack_status hmdtrack_live_push_lent(hmdtrack_live* live, int32_t role, const void* data,
-                                                       int32_t stride, int64_t device_ns, int64_t host_ns,
-                                                       void (*release)(void* context), void* context);
+                                                       size_t size, int32_t stride, int64_t device_ns,
+                                                       int64_t host_ns, void (*release)(void* context),
+                                                       void* context);
 /** No more frames will be pushed: once every pushed frame has gone through, next() returns HMDTRACK_END and
  * hmdtrack_live_finished() is non-zero. Later pushes are not delivered. */
 HMDTRACK_C_API hmdtrack_status hmdtrack_live_end_of_stream(hmdtrack_live* live);
 
-/** The next result in order, waiting up to timeout_ns: HMDTRACK_OK, HMDTRACK_TIMEOUT, or HMDTRACK_END once
- * the source has finished and every result has been taken. */
+/** The next result in order, waiting up to timeout_ns (INT64_MAX: as long as it takes): HMDTRACK_OK,
+ * HMDTRACK_TIMEOUT, or HMDTRACK_END once the source has finished and every result has been taken. */
 HMDTRACK_C_API hmdtrack_status hmdtrack_live_next(hmdtrack_live* live, hmdtrack_result* result, int64_t timeout_ns);
 /** The newest result so far (HMDTRACK_NONE_YET before the first); does not take it from next(). */
 HMDTRACK_C_API hmdtrack_status hmdtrack_live_latest(hmdtrack_live* live, hmdtrack_result* result);

@@ -127,7 +127,8 @@ class PushSource : public FrameSource {
   void end_of_stream();
 
  private:
-  /// Counts a push as running, unless the stream has ended (false: it must not deliver).
+  /// Counts a push as running, unless the source is stopped or its stream has ended (false: it must not
+  /// deliver).
   bool begin_push();
   const SourceCamera& camera(CameraRole role) const;
   std::vector<SourceCamera> cameras_;

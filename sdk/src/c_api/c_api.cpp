@@ -46,6 +46,30 @@ namespace {
 using hmdtrack::CameraRole;
 
 thread_local std::string t_last_error;
+thread_local const char* t_fallback = nullptr;  // when even the message could not be allocated
+
+/// This thread's message: "FUNCTION: WHAT". Never throws (out of memory, a static message instead).
+void set_error(const char* function, const char* what) noexcept {
+  try {
+    t_last_error.assign(function).append(": ").append(what);
+    t_fallback = nullptr;
+  } catch (...) {
+    t_fallback = "hmdtrack: out of memory while reporting an error";
+  }
+}
+
+/// The sizes of ABI 1's structs: what a caller built against this header passes as struct_size. A later release
+/// that appends fields keeps accepting these (and reads only what they cover).
+constexpr std::size_t kOptionsSizeV1 = offsetof(hmdtrack_options, reserved0) + sizeof(std::int32_t);
+constexpr std::size_t kResultSizeV1 = offsetof(hmdtrack_result, reserved0) + sizeof(std::int32_t);
+constexpr std::size_t kStatsSizeV1 = offsetof(hmdtrack_live_stats, encode_ns) + sizeof(std::uint64_t);
+static_assert(kOptionsSizeV1 == sizeof(hmdtrack_options) && kResultSizeV1 == sizeof(hmdtrack_result) &&
+                  kStatsSizeV1 == sizeof(hmdtrack_live_stats),
+              "ABI 1's structs end on their last field: no padding a later field could hide in");
+
+/// The longest single wait of next(): a longer timeout is waited in such slices (a deadline of now + INT64_MAX ns
+/// would overflow the clock).
+constexpr std::chrono::nanoseconds kWaitSlice = std::chrono::hours(1);
 
 /// An error this layer finds itself, with the status it maps to.
 struct CError {
@@ -68,19 +92,19 @@ hmdtrack_status guarded(const char* function, Body&& body) noexcept {
   try {
     return body();
   } catch (const CError& e) {
-    t_last_error = std::string(function) + ": " + e.message;
+    set_error(function, e.message.c_str());
     return e.status;
   } catch (const hmdtrack::Error& e) {
-    t_last_error = std::string(function) + ": " + e.what();
+    set_error(function, e.what());
     return HMDTRACK_ERROR;
   } catch (const std::bad_alloc&) {
-    t_last_error = std::string(function) + ": out of memory";
+    set_error(function, "out of memory");
     return HMDTRACK_ERROR_INTERNAL;
   } catch (const std::exception& e) {
-    t_last_error = std::string(function) + ": " + e.what();
+    set_error(function, e.what());
     return HMDTRACK_ERROR_INTERNAL;
   } catch (...) {
-    t_last_error = std::string(function) + ": an unknown exception";
+    set_error(function, "an unknown exception");
     return HMDTRACK_ERROR_INTERNAL;
   }
 }
@@ -124,7 +148,7 @@ struct Options {
 Options read_options(const hmdtrack_options* o) {
   Options out;
   if (o == nullptr) return out;
-  check_size(o->struct_size, sizeof(hmdtrack_options), "hmdtrack_options");
+  check_size(o->struct_size, kOptionsSizeV1, "hmdtrack_options");
   if (o->intra_op_threads < 0) invalid("hmdtrack_options.intra_op_threads is " + std::to_string(o->intra_op_threads) + ", expected ≥ 0");
   if (!std::isfinite(o->min_confidence) || o->min_confidence < 0.0f || o->min_confidence > 1.0f) {
     invalid("hmdtrack_options.min_confidence is " + std::to_string(o->min_confidence) + ", expected within [0, 1]");
@@ -155,7 +179,7 @@ hmdtrack::LiveTrackerOptions live_options(const Options& o) {
 /// Fails, writing nothing, unless `r` can take a code of these dimensions.
 void check_result(const hmdtrack_result* r, int z_dim, int y_dim) {
   require(r, "result");
-  check_size(r->struct_size, sizeof(hmdtrack_result), "hmdtrack_result");
+  check_size(r->struct_size, kResultSizeV1, "hmdtrack_result");
   if (r->z == nullptr) invalid("result.z is NULL (a buffer of at least z_dim floats is required)");
   auto small = [](const char* field, std::uint32_t capacity, int dim) {
     if (capacity < static_cast<std::uint32_t>(dim)) {
@@ -200,6 +224,7 @@ void copy_live_fields(const hmdtrack::LiveResult& in, hmdtrack_result* r) {
   r->confidence = in.confidence;
   r->is_valid = in.is_valid ? 1 : 0;
   r->neutral_hold = in.neutral_hold ? 1 : 0;
+  r->reserved0 = 0;
 }
 
 void write_live(const hmdtrack::LiveResult& in, hmdtrack_result* r) {
@@ -224,7 +249,7 @@ std::vector<Camera> headset_cameras(const Camera* cameras, std::size_t count, co
       invalid("cameras[" + std::to_string(i) + "]: role '" + std::string(hmdtrack::to_string(role)) + "' twice");
     }
     seen.push_back(role);
-    if (c.width <= 0 || c.height <= 0 || !(c.rate_hz > 0)) {
+    if (c.width <= 0 || c.height <= 0 || !(c.rate_hz > 0) || !std::isfinite(c.rate_hz)) {
       invalid("cameras[" + std::to_string(i) + "]: " + std::to_string(c.width) + "x" + std::to_string(c.height) + " at " +
               std::to_string(c.rate_hz) + " Hz, expected a positive size and rate");
     }
@@ -248,6 +273,23 @@ const hmdtrack::SourceCamera& declared(const hmdtrack_live* live, CameraRole rol
   invalid("no camera with role '" + std::string(hmdtrack::to_string(role)) + "' was declared");
 }
 
+/// A pushed frame's memory holds the camera's image: `size` bytes cover its rows of `stride`.
+void check_frame(const hmdtrack::SourceCamera& c, const void* data, std::size_t size, std::int32_t stride) {
+  require(data, "data");
+  const std::size_t row = static_cast<std::size_t>(c.width) * static_cast<std::size_t>(hmdtrack::bytes_per_pixel(c.format));
+  if (stride < 0 || static_cast<std::size_t>(stride) < row) {
+    throw CError{HMDTRACK_ERROR, std::string(hmdtrack::to_string(c.role)) + ": stride " + std::to_string(stride) +
+                                     " is less than a row of " + std::to_string(row) + " bytes"};
+  }
+  const std::size_t needed = static_cast<std::size_t>(c.height - 1) * static_cast<std::size_t>(stride) + row;
+  if (size < needed) {
+    throw CError{HMDTRACK_ERROR, std::string(hmdtrack::to_string(c.role)) + ": " + std::to_string(size) + " bytes, a " +
+                                     std::to_string(c.width) + "x" + std::to_string(c.height) + " " +
+                                     std::string(hmdtrack::to_string(c.format)) + " frame with rows of " +
+                                     std::to_string(stride) + " bytes needs " + std::to_string(needed)};
+  }
+}
+
 hmdtrack::PushSource& push_source(hmdtrack_live* live) {
   if (live->push == nullptr) {
     throw CError{HMDTRACK_ERROR_STATE, "this tracker's frames come from its cameras or a recording, not from push()"};
@@ -263,7 +305,7 @@ uint32_t hmdtrack_abi_version(void) { return HMDTRACK_ABI_VERSION; }
 
 const char* hmdtrack_version(void) { return HMDTRACK_VERSION; }
 
-const char* hmdtrack_last_error(void) { return t_last_error.c_str(); }
+const char* hmdtrack_last_error(void) { return t_fallback != nullptr ? t_fallback : t_last_error.c_str(); }
 
 const char* hmdtrack_status_name(hmdtrack_status status) {
   switch (status) {
@@ -333,6 +375,7 @@ hmdtrack_status hmdtrack_replay_next(hmdtrack_replay* replay, hmdtrack_result* r
     result->confidence = hmdtrack::posterior_confidence(w.log_sigma.data(), ny);
     result->is_valid = finite && std::isfinite(result->confidence) && result->confidence >= replay->min_confidence;
     result->neutral_hold = w.neutral_hold ? 1 : 0;
+    result->reserved0 = 0;
     return HMDTRACK_OK;
   });
 }
@@ -392,7 +435,8 @@ hmdtrack_status hmdtrack_live_create_replay(const char* recording, int32_t realt
     if (realtime != 0 && !(speed > 0 && std::isfinite(speed))) {
       invalid("speed is " + std::to_string(speed) + ", expected a positive factor");
     }
-    const Options o = read_options(options);
+    Options o = read_options(options);
+    if (realtime == 0) o.lossless = true;  // deterministic: every frame (the replay source waits for the pipeline)
     hmdtrack::ReplayOptions ro;
     ro.realtime = realtime != 0;
     ro.speed = realtime != 0 ? speed : 1.0;
@@ -447,30 +491,31 @@ void hmdtrack_live_destroy(hmdtrack_live* live) {
   try {
     live->tracker->stop();
   } catch (...) {
-    // A pipeline that failed reports it from stop(); destroy has no one to tell, and frees all the same.
+    // What stop() itself may throw (a failed pipeline is reported by next() and finished(), not by stop());
+    // destroy has no one to tell, and frees all the same.
   }
   delete live;
 }
 
-hmdtrack_status hmdtrack_live_push(hmdtrack_live* live, int32_t role, const void* data, int32_t stride,
+hmdtrack_status hmdtrack_live_push(hmdtrack_live* live, int32_t role, const void* data, size_t size, int32_t stride,
                                    int64_t device_ns, int64_t host_ns) {
   return guarded(__func__, [&] {
     hmdtrack::PushSource& push = push_source(require(live, "live"));
-    const CameraRole r = role_of(role);
-    require(data, "data");
-    return push.push(r, static_cast<const std::uint8_t*>(data), stride, device_ns, host_ns) ? HMDTRACK_OK
-                                                                                          : HMDTRACK_NOT_DELIVERED;
+    check_frame(declared(live, role_of(role)), data, size, stride);
+    return push.push(role_of(role), static_cast<const std::uint8_t*>(data), stride, device_ns, host_ns)
+               ? HMDTRACK_OK
+               : HMDTRACK_NOT_DELIVERED;
   });
 }
 
-hmdtrack_status hmdtrack_live_push_lent(hmdtrack_live* live, int32_t role, const void* data, int32_t stride,
-                                        int64_t device_ns, int64_t host_ns, void (*release)(void* context),
-                                        void* context) {
+hmdtrack_status hmdtrack_live_push_lent(hmdtrack_live* live, int32_t role, const void* data, size_t size,
+                                        int32_t stride, int64_t device_ns, int64_t host_ns,
+                                        void (*release)(void* context), void* context) {
   bool handed_over = false;  // once PushSource has the frame, it releases it, whatever happens
   const hmdtrack_status status = guarded(__func__, [&] {
     hmdtrack::PushSource& push = push_source(require(live, "live"));
     const hmdtrack::SourceCamera& c = declared(live, role_of(role));
-    require(data, "data");
+    check_frame(c, data, size, stride);
     hmdtrack::Frame f;
     f.role = c.role;
     f.format = c.format;
@@ -501,10 +546,15 @@ hmdtrack_status hmdtrack_live_next(hmdtrack_live* live, hmdtrack_result* result,
     check_result(result, m.z_dim, m.y_dim);  // before a result is taken: a refused call loses none
     if (timeout_ns < 0) invalid("timeout_ns is " + std::to_string(timeout_ns) + ", expected ≥ 0");
     hmdtrack::LiveResult r;
-    if (!live->tracker->next(r, std::chrono::nanoseconds(timeout_ns))) {
-      if (!live->tracker->finished()) return HMDTRACK_TIMEOUT;
-      // A last result may have come between the wait's end and finished() (LiveTracker::next).
-      if (!live->tracker->next(r, std::chrono::nanoseconds(0))) return HMDTRACK_END;
+    std::chrono::nanoseconds left(timeout_ns);
+    while (!live->tracker->next(r, std::min(left, kWaitSlice))) {
+      if (live->tracker->finished()) {
+        // A last result may have come between the wait's end and finished() (LiveTracker::next).
+        if (!live->tracker->next(r, std::chrono::nanoseconds(0))) return HMDTRACK_END;
+        break;
+      }
+      if (left <= kWaitSlice) return HMDTRACK_TIMEOUT;
+      left -= kWaitSlice;
     }
     write_live(r, result);
     return HMDTRACK_OK;
@@ -528,10 +578,10 @@ int32_t hmdtrack_live_finished(const hmdtrack_live* live) {
   try {
     return live->tracker->finished() ? 1 : 0;
   } catch (const std::exception& e) {
-    t_last_error = std::string("hmdtrack_live_finished: ") + e.what();
+    set_error(__func__, e.what());
     return 1;  // the pipeline failed: nothing more will come, and next() says why
   } catch (...) {
-    t_last_error = "hmdtrack_live_finished: an unknown exception";
+    set_error(__func__, "an unknown exception");
     return 1;
   }
 }
@@ -540,7 +590,7 @@ hmdtrack_status hmdtrack_live_stats_get(const hmdtrack_live* live, hmdtrack_live
   return guarded(__func__, [&] {
     require(live, "live");
     require(stats, "stats");
-    check_size(stats->struct_size, sizeof(hmdtrack_live_stats), "hmdtrack_live_stats");
+    check_size(stats->struct_size, kStatsSizeV1, "hmdtrack_live_stats");
     const hmdtrack::LiveStats s = live->tracker->stats();
     stats->frames_in = s.frames_in;
     stats->results = s.results;

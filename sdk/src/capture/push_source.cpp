@@ -1,6 +1,7 @@
 // SPDX-License-Identifier: Apache-2.0
 #include <algorithm>
 #include <cstring>
+#include <thread>
 
 #include "hmdtrack/error.hpp"
 #include "hmdtrack/source.hpp"
@@ -31,16 +32,22 @@ void PushSource::start(FrameSink sink) {
   running_.store(true);
 }
 
-void PushSource::stop() { running_.store(false); }
+// A push counts itself before it looks at running_ and ended_, and stop() and end_of_stream() set those before
+// anyone reads the count (all sequentially consistent): a push that stop() or finished() does not wait for sees
+// the flag and delivers nothing, and the frame of one finished() waits for is in the capture queue by the time
+// the count drops.
+void PushSource::stop() {
+  running_.store(false);
+  // FrameSource's contract: no sink call runs once stop() has returned. A push blocked in the sink by a full
+  // queue returns once the queue is closed, which LiveTracker::stop() does first.
+  while (pushing_.load() != 0) std::this_thread::yield();
+}
 
 void PushSource::end_of_stream() { ended_.store(true); }
 
-// A push counts itself before it looks at ended_, and end_of_stream() sets ended_ before finished() reads the
-// count (all sequentially consistent): a push that finished() does not wait for sees ended_ and delivers
-// nothing, and the frame of one it waits for is in the capture queue by the time the count drops.
 bool PushSource::begin_push() {
   pushing_.fetch_add(1);
-  if (!ended_.load()) return true;
+  if (running_.load() && !ended_.load()) return true;
   pushing_.fetch_sub(1);
   return false;
 }
@@ -70,7 +77,7 @@ bool PushSource::push(CameraRole role, const std::uint8_t* data, int stride, Tim
     throw Error("PushSource::push: " + std::string(to_string(role)) + ": stride " + std::to_string(stride) +
                 " is less than a row of " + std::to_string(row) + " bytes");
   }
-  if (!running_.load() || !begin_push()) return false;
+  if (!begin_push()) return false;
   const PushRunning running{pushing_};
   FrameRef frame = pool_.acquire();
   if (!frame) return false;  // counted by the pool
@@ -100,7 +107,7 @@ bool PushSource::push_lent(const Frame& frame, void (*release)(void*), void* con
                 "x" + std::to_string(frame.height) + " " + std::string(to_string(frame.format)) + ", declared " +
                 std::to_string(cam.width) + "x" + std::to_string(cam.height) + " " + std::string(to_string(cam.format)));
   }
-  if (!running_.load() || !begin_push()) {
+  if (!begin_push()) {
     if (release != nullptr) release(context);
     return false;
   }
@@ -108,6 +115,7 @@ bool PushSource::push_lent(const Frame& frame, void (*release)(void*), void* con
   FrameRef ref = lent_.lend(frame, release, context);
   if (!ref) return false;  // every record in use: released, and counted by the pool
   if (ref.header().host_ns == 0) ref.header().host_ns = monotonic_now();
+  ref.header().sequence = sequence_.fetch_add(1);  // one count for the source's frames, copied or lent
   sink_(std::move(ref));
   delivered_.fetch_add(1);
   return true;
