@@ -115,6 +115,27 @@ def test_a_c_program_compiled_against_the_installed_c_abi_tracks_as_the_replay_t
     assert usage.returncode == 2 and usage.stderr.startswith("usage: track MODEL")
 
 
+def test_a_c_only_cmake_project_links_the_c_abi_through_the_package(installed, tmp_path, real_recording,
+                                                                    default_model):
+    project = tmp_path / "c-project"
+    project.mkdir()
+    (project / "CMakeLists.txt").write_text(
+        "cmake_minimum_required(VERSION 3.20)\n"
+        "project(c_user LANGUAGES C)\n"  # no C++ compiler asked for
+        "find_package(hmdtrack 0.1 REQUIRED)\n"
+        f"add_executable(track \"{REPO / 'samples' / 'c' / 'track.c'}\")\n"
+        "set_target_properties(track PROPERTIES C_STANDARD 99)\n"
+        "target_link_libraries(track PRIVATE hmdtrack::hmdtrack_c)\n")
+    configured = cmake("-S", str(project), "-B", str(tmp_path / "b"), "-G", "Ninja",
+                       f"-DCMAKE_PREFIX_PATH={installed / 'prefix'}", env=integrator_env())
+    assert configured.returncode == 0, configured.stdout + configured.stderr
+    built = cmake("--build", str(tmp_path / "b"))
+    assert built.returncode == 0, built.stdout + built.stderr
+    run = subprocess.run([str(tmp_path / "b" / "track"), str(default_model), "--recording", str(real_recording)],
+                         capture_output=True, text=True, timeout=120)
+    check_track_output(run, real_recording, default_model)
+
+
 def test_an_integrators_own_onnxruntime_root_is_the_one_the_package_looks_in(installed, tmp_path):
     # An ONNXRUNTIME_ROOT without ONNX Runtime: the package does not fall back on the one it was built with.
     empty = tmp_path / "no-onnxruntime"
