@@ -190,6 +190,13 @@ void drop_lent_arrays() {  // with the GIL held
 
 }  // namespace
 
+// The push source of a tracker made by push_source(), for LiveTracker.`what`.
+static PushSource& pushed_source(LiveTracker& t, const char* what) {
+  auto* push = dynamic_cast<PushSource*>(&t.source());
+  if (push == nullptr) throw Error(std::string("LiveTracker.") + what + ": this tracker's source is not a push source");
+  return *push;
+}
+
 NB_MODULE(_core, m) {
   m.doc() = "hmdtrack's C++ core: recordings, sync, preprocessing, ONNX Runtime encoder, tracker.";
   nb::exception<Error>(m, "Error", PyExc_ValueError);
@@ -635,8 +642,7 @@ NB_MODULE(_core, m) {
                       Timestamp host_ns, bool copy) {
             drop_lent_arrays();
             auto image = nb::cast<nb::ndarray<nb::ndim<2>, nb::device::cpu>>(array);
-            auto* push = dynamic_cast<PushSource*>(&t.source());
-            if (push == nullptr) throw Error("LiveTracker.push: this tracker's source is not a push source");
+            PushSource* push = &pushed_source(t, "push");
             const CameraRole role = headset_role_arg(role_name);
             PixelFormat format = PixelFormat::gray8;
             if (image.dtype() == nb::dtype<std::uint16_t>()) format = PixelFormat::gray16;
@@ -667,9 +673,7 @@ NB_MODULE(_core, m) {
           "done with it, and must not be written meanwhile). False when it was not taken (not started, after "
           "end_of_stream(), or no room).")
       .def("end_of_stream", [](LiveTracker& t) {
-            auto* push = dynamic_cast<PushSource*>(&t.source());
-            if (push == nullptr) throw Error("LiveTracker.end_of_stream: this tracker's source is not a push source");
-            push->end_of_stream();
+            pushed_source(t, "end_of_stream").end_of_stream();
           },
           "No more frames will be pushed (the cameras closed): later pushes are not taken, and once every frame "
           "pushed has gone through `finished` is True and next() returns None after the last result "
