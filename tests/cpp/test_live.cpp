@@ -79,6 +79,27 @@ std::unique_ptr<PushSource> bundled_push_source(std::array<Image, 3>& images) {
   return std::make_unique<PushSource>(cams);
 }
 
+/// A width × height gray8 frame of `role` at `pixels`, rows of `stride` bytes, captured at `t`.
+Frame frame_of(CameraRole role, const std::uint8_t* pixels, int width, int height, int stride, Timestamp t) {
+  Frame f;
+  f.role = role;
+  f.width = width;
+  f.height = height;
+  f.stride = stride;
+  f.data = pixels;
+  f.device_ns = t;
+  return f;
+}
+
+Frame frame_of(const Image& im, CameraRole role, Timestamp t) {
+  Frame f = frame_of(role, im.data(), im.width(), im.height(), static_cast<int>(im.stride()), t);
+  f.format = im.format();
+  return f;
+}
+
+/// The 4 × 4 mouth frame of the PushSource tests.
+Frame small_mouth(const std::uint8_t* pixels, Timestamp t) { return frame_of(CameraRole::mouth, pixels, 4, 4, 4, t); }
+
 }  // namespace
 
 TEST(FramePool, HandsOutEachBufferOnceAndTakesItBackWithTheLastReference) {
@@ -283,20 +304,11 @@ TEST(LiveTracker, PushedFramesAndNoAllocationPerFrame) {
     for (CameraRole role : kHeadsetRoles) {
       const Image& im = images[static_cast<std::size_t>(role)];
       if (role != CameraRole::mouth) {
-        ASSERT_TRUE(push->push(role, im.data(), static_cast<int>(im.stride()), t));
+        ASSERT_TRUE(push->push(frame_of(im, role, t)));
         continue;
       }
       // The mouth camera's frames are lent (zero-copy, as V4L2's mmap buffers and numpy arrays are).
-      const SourceCamera& c = cams[0].role == role ? cams[0] : cams[1].role == role ? cams[1] : cams[2];
-      Frame f;
-      f.role = role;
-      f.format = c.format;
-      f.width = c.width;
-      f.height = c.height;
-      f.stride = static_cast<int>(im.stride());
-      f.data = im.data();
-      f.device_ns = t;
-      ASSERT_TRUE(push->push_lent(f, [](void* n) { ++*static_cast<std::atomic<int>*>(n); }, &released));
+      ASSERT_TRUE(push->push_lent(frame_of(im, role, t), [](void* n) { ++*static_cast<std::atomic<int>*>(n); }, &released));
     }
   };
   LiveResult r;
@@ -381,7 +393,7 @@ TEST(LiveTracker, ATimedNeutralHoldSpansTheFramesStampedWithinIt) {
   auto run_set = [&](int k) {  // one set, its result taken before the next: a call between two lands between them
     for (CameraRole role : kHeadsetRoles) {
       const Image& im = images[static_cast<std::size_t>(role)];
-      ASSERT_TRUE(push->push(role, im.data(), static_cast<int>(im.stride()), 1'000'000'000 + k * kPeriod));
+      ASSERT_TRUE(push->push(frame_of(im, role, 1'000'000'000 + k * kPeriod)));
     }
     LiveResult r;
     ASSERT_TRUE(live.next(r, 5s));
@@ -456,7 +468,7 @@ TEST(LiveTracker, PushedFramesWaitForAStalledPipelineInsteadOfRunningOutOfBuffer
       const Timestamp t = 1'000'000'000 + static_cast<Timestamp>(k) * 11'111'111;
       for (CameraRole role : kHeadsetRoles) {
         const Image& im = images[static_cast<std::size_t>(role)];
-        if (!push->push(role, im.data(), static_cast<int>(im.stride()), t)) ++refused;
+        if (!push->push(frame_of(im, role, t))) ++refused;
         ++pushed;
       }
     }
@@ -596,11 +608,35 @@ TEST(LiveTracker, RefusesAnInferenceCpuTheCallerMayNotUse) {
 TEST(PushSource, RefusesWhatWasNotDeclared) {
   PushSource push({{CameraRole::mouth, 4, 4, PixelFormat::gray8, 90.0}});
   std::uint8_t pixels[16] = {};
-  EXPECT_FALSE(push.push(CameraRole::mouth, pixels, 4, 1));  // not started
+  EXPECT_FALSE(push.push(small_mouth(pixels, 1)));  // not started
   push.start([](FrameRef) {});
-  EXPECT_THROW(push.push(CameraRole::eye_left, pixels, 4, 1), Error);
-  EXPECT_THROW(push.push(CameraRole::mouth, pixels, 2, 1), Error);  // stride shorter than a row
-  EXPECT_TRUE(push.push(CameraRole::mouth, pixels, 4, 1));
+  int released = 0;
+  const auto release = [](void* n) { ++*static_cast<int*>(n); };
+  // Each refusal, copied and lent: a lent frame refused is handed back at once.
+  const std::vector<std::pair<Frame, const char*>> refused = {
+      {frame_of(CameraRole::eye_left, pixels, 4, 4, 4, 1), "no camera with role 'eye_left'"},
+      {frame_of(CameraRole::mouth, pixels, 4, 4, 2, 1), "stride 2 is less than a row of 4 bytes"},
+      {frame_of(CameraRole::mouth, pixels, 4, 3, 4, 1), "frame is 4x3 gray8, declared 4x4 gray8"},  // short: would overread
+      {frame_of(CameraRole::mouth, pixels, 2, 8, 2, 1), "frame is 2x8 gray8, declared 4x4 gray8"},
+      {frame_of(CameraRole::mouth, nullptr, 4, 4, 4, 1), "no image data"},
+  };
+  for (const auto& [frame, why] : refused) {
+    for (bool lend : {false, true}) {
+      try {
+        lend ? push.push_lent(frame, release, &released) : push.push(frame);
+        ADD_FAILURE() << "taken: " << why;
+      } catch (const Error& e) {
+        EXPECT_NE(std::string(e.what()).find(why), std::string::npos) << e.what();
+      }
+    }
+  }
+  Frame gray16 = small_mouth(pixels, 1);
+  gray16.format = PixelFormat::gray16;
+  gray16.stride = 8;
+  EXPECT_THROW(push.push(gray16), Error);
+  EXPECT_EQ(released, static_cast<int>(refused.size()));
+  EXPECT_EQ(push.stats().delivered, 0u);
+  EXPECT_TRUE(push.push(small_mouth(pixels, 1)));
 }
 
 TEST(PushSource, NumbersCopiedAndLentFramesInOneSequenceAndStopsOnlyWhenNoPushRuns) {
@@ -616,16 +652,13 @@ TEST(PushSource, NumbersCopiedAndLentFramesInOneSequenceAndStopsOnlyWhenNoPushRu
       go.wait();
     }
   });
-  Frame lent;
-  lent.role = CameraRole::mouth;
-  lent.width = lent.height = lent.stride = 4;
-  lent.data = pixels;
+  Frame lent = small_mouth(pixels, 2);
   lent.sequence = 99;  // the caller's number is not the source's: replaced
-  EXPECT_TRUE(push.push(CameraRole::mouth, pixels, 4, 1));
+  EXPECT_TRUE(push.push(small_mouth(pixels, 1)));
   EXPECT_TRUE(push.push_lent(lent, nullptr, nullptr));
-  EXPECT_TRUE(push.push(CameraRole::mouth, pixels, 4, 3));
+  EXPECT_TRUE(push.push(small_mouth(pixels, 3)));
   EXPECT_EQ(sequence, (std::vector<std::uint64_t>{0, 1, 2}));
-  std::thread camera([&] { EXPECT_TRUE(push.push(CameraRole::mouth, pixels, 4, 4)); });
+  std::thread camera([&] { EXPECT_TRUE(push.push(small_mouth(pixels, 4))); });
   entered.get_future().wait();
   std::atomic<bool> stopped{false};
   std::thread stopper([&] {
@@ -638,7 +671,7 @@ TEST(PushSource, NumbersCopiedAndLentFramesInOneSequenceAndStopsOnlyWhenNoPushRu
   stopper.join();
   camera.join();
   EXPECT_TRUE(stopped.load());
-  EXPECT_FALSE(push.push(CameraRole::mouth, pixels, 4, 5));  // stopped: not delivered
+  EXPECT_FALSE(push.push(small_mouth(pixels, 5)));  // stopped: not delivered
   EXPECT_EQ(sequence.size(), 4u);
 }
 
@@ -655,15 +688,12 @@ TEST(PushSource, FinishesAfterTheEndOfStreamOnceThePushesRunningThenHaveDelivere
     }
   });
   EXPECT_FALSE(push.finished());
-  std::thread camera([&] { EXPECT_TRUE(push.push(CameraRole::mouth, pixels, 4, 1)); });
+  std::thread camera([&] { EXPECT_TRUE(push.push(small_mouth(pixels, 1))); });
   entered.get_future().wait();
   push.end_of_stream();
   EXPECT_FALSE(push.finished());  // a push is still delivering: its frame is not in the queue yet
-  EXPECT_FALSE(push.push(CameraRole::mouth, pixels, 4, 2));  // after the end: not delivered
-  Frame lent;
-  lent.role = CameraRole::mouth;
-  lent.width = lent.height = lent.stride = 4;
-  lent.data = pixels;
+  EXPECT_FALSE(push.push(small_mouth(pixels, 2)));  // after the end: not delivered
+  Frame lent = small_mouth(pixels, 3);
   int released = 0;
   EXPECT_FALSE(push.push_lent(lent, [](void* n) { ++*static_cast<int*>(n); }, &released));
   EXPECT_EQ(released, 1);  // handed back at once

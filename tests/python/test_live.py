@@ -181,6 +181,30 @@ def test_frames_pushed_from_numpy_give_the_replay_trackers_z(real_recording, def
         replay.push("mouth", images[0], 1)
 
 
+@pytest.mark.parametrize("copy", [False, True], ids=["zero-copy", "copy"])
+def test_a_pushed_image_must_be_the_declared_cameras(default_model, copy):
+    cams = [{"role": role, "width": "8", "height": "6"} for role in hmdtrack.ROLES]
+    live = hmdtrack.LiveTracker.push_source(cams, str(default_model), realtime=False)
+    live.start()
+    # Each refused before a byte is read: a short image copied would have been read past its end.
+    for image, why in [(np.zeros((2, 8), np.uint8), "frame is 8x2 gray8, declared 8x6 gray8"),
+                       (np.zeros((6, 4), np.uint8), "frame is 4x6 gray8, declared 8x6 gray8"),
+                       (np.zeros((6, 8), np.uint16), "frame is 8x6 gray16, declared 8x6 gray8"),
+                       (np.zeros((6, 8), np.float32), "uint8 or uint16"),
+                       (np.zeros(48, np.uint8), "2-D numpy array"),
+                       (np.zeros((12, 8), np.uint8)[::-2], "stride -16 is less than a row of 8 bytes"),
+                       (np.zeros((6, 16), np.uint8)[:, ::2], "rows must be contiguous")]:
+        with pytest.raises(hmdtrack.Error, match=why):
+            live.push("mouth", image, 1000, copy=copy)
+    assert live.stats["frames_in"] == 0
+    # Read-only memory (a driver's buffer, np.frombuffer) is pushed as it is, and so is a row stride wider than
+    # the image (a view into a padded buffer).
+    read_only = np.frombuffer(bytes(48), np.uint8).reshape(6, 8)
+    assert live.push("mouth", read_only, 1000, copy=copy)
+    assert live.push("eye_left", np.zeros((6, 12), np.uint8)[:, :8], 1000, copy=copy)
+    live.stop()
+
+
 def test_the_end_of_a_pushed_stream_flushes_it_and_finishes_the_tracker(real_recording, default_model):
     reader = hmdtrack.RecordingReader(str(real_recording))
     expected = list(hmdtrack.Tracker(str(real_recording), str(default_model)))

@@ -641,7 +641,12 @@ NB_MODULE(_core, m) {
       .def("push", [](LiveTracker& t, const std::string& role_name, nb::handle array, Timestamp device_ns,
                       Timestamp host_ns, bool copy) {
             drop_lent_arrays();
-            auto image = nb::cast<nb::ndarray<nb::ndim<2>, nb::device::cpu>>(array);
+            // Read-only arrays too (a camera driver's buffer, np.frombuffer): push only reads.
+            nb::ndarray<nb::ro, nb::ndim<2>, nb::device::cpu> image;
+            if (!nb::try_cast(array, image)) {
+              throw Error("LiveTracker.push: " + role_name + ": image must be a 2-D numpy array (height, width), got " +
+                          nb::cast<std::string>(nb::repr(array.type())));
+            }
             PushSource* push = &pushed_source(t, "push");
             const CameraRole role = headset_role_arg(role_name);
             PixelFormat format = PixelFormat::gray8;
@@ -649,21 +654,19 @@ NB_MODULE(_core, m) {
             else if (image.dtype() != nb::dtype<std::uint8_t>()) throw Error("LiveTracker.push: image must be uint8 or uint16");
             const int bpp = bytes_per_pixel(format);
             if (image.stride(1) != 1) throw Error("LiveTracker.push: image rows must be contiguous");
-            const int stride = static_cast<int>(image.stride(0)) * bpp;
-            const auto* data = static_cast<const std::uint8_t*>(image.data());
-            if (copy) {
-              nb::gil_scoped_release release;
-              return push->push(role, data, stride, device_ns, host_ns);
-            }
-            Frame f;
+            Frame f;  // checked against the declared camera by either push
             f.role = role;
             f.format = format;
             f.width = static_cast<int>(image.shape(1));
             f.height = static_cast<int>(image.shape(0));
-            f.stride = stride;
-            f.data = data;
+            f.stride = static_cast<int>(image.stride(0)) * bpp;
+            f.data = static_cast<const std::uint8_t*>(image.data());
             f.device_ns = device_ns;
             f.host_ns = host_ns;
+            if (copy) {
+              nb::gil_scoped_release release;
+              return push->push(f);
+            }
             PyObject* owner = array.ptr();  // the numpy array lives until the pipeline lets go
             Py_INCREF(owner);
             nb::gil_scoped_release release;

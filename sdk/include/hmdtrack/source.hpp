@@ -114,12 +114,14 @@ class PushSource : public FrameSource {
   bool finished() const override;
   SourceStats stats() const override;
 
-  /// Copies one frame in and delivers it on the calling thread. host_ns 0 means "now" (CLOCK_MONOTONIC).
-  /// Returns false when it was not delivered: not started, after end_of_stream(), or no free buffer
-  /// (counted).
-  bool push(CameraRole role, const std::uint8_t* data, int stride, Timestamp device_ns, Timestamp host_ns = 0);
-  /// Delivers memory the caller owns; `release(context)` runs when the pipeline lets go of it (at once when
-  /// it is not delivered).
+  /// Copies one frame in and delivers it on the calling thread: `frame` describes the caller's image (its role,
+  /// width, height and format those the camera was declared with, rows of `stride` bytes at `data`) and its
+  /// capture times; host_ns 0 means "now" (CLOCK_MONOTONIC), its sequence is the source's. Throws Error for a
+  /// frame that is not the declared camera's. Returns false when it was not delivered: not started, after
+  /// end_of_stream(), or no free buffer (counted).
+  bool push(const Frame& frame);
+  /// Delivers memory the caller owns, described and checked as for push(); `release(context)` runs when the
+  /// pipeline lets go of it (at once when it is not delivered or is refused).
   bool push_lent(const Frame& frame, void (*release)(void*), void* context);
   /// No more frames will come (the cameras closed, the recording being pushed has ended): later pushes are
   /// not delivered, and the source is finished once the pushes running now have returned (GStreamer's appsrc
@@ -131,6 +133,8 @@ class PushSource : public FrameSource {
   /// deliver).
   bool begin_push();
   const SourceCamera& camera(CameraRole role) const;
+  /// Throws Error, `what` first, unless `frame` is an image of its role's declared camera.
+  void check(const Frame& frame, const char* what) const;
   std::vector<SourceCamera> cameras_;
   FramePool pool_;
   FramePool lent_;  ///< records for push_lent(): as many as pool_ has buffers

@@ -273,8 +273,10 @@ const hmdtrack::SourceCamera& declared(const hmdtrack_live* live, CameraRole rol
   invalid("no camera with role '" + std::string(hmdtrack::to_string(role)) + "' was declared");
 }
 
-/// A pushed frame's memory holds the camera's image: `size` bytes cover its rows of `stride`.
-void check_frame(const hmdtrack::SourceCamera& c, const void* data, std::size_t size, std::int32_t stride) {
+/// The frame of camera `c` a push hands over, once its memory is seen to hold the camera's image: `size` bytes
+/// cover its rows of `stride`.
+hmdtrack::Frame pushed_frame(const hmdtrack::SourceCamera& c, const void* data, std::size_t size, std::int32_t stride,
+                             std::int64_t device_ns, std::int64_t host_ns) {
   require(data, "data");
   const std::size_t row = static_cast<std::size_t>(c.width) * static_cast<std::size_t>(hmdtrack::bytes_per_pixel(c.format));
   if (stride < 0 || static_cast<std::size_t>(stride) < row) {
@@ -288,6 +290,16 @@ void check_frame(const hmdtrack::SourceCamera& c, const void* data, std::size_t 
                                      std::string(hmdtrack::to_string(c.format)) + " frame with rows of " +
                                      std::to_string(stride) + " bytes needs " + std::to_string(needed)};
   }
+  hmdtrack::Frame f;
+  f.role = c.role;
+  f.format = c.format;
+  f.width = c.width;
+  f.height = c.height;
+  f.stride = stride;
+  f.data = static_cast<const std::uint8_t*>(data);
+  f.device_ns = device_ns;
+  f.host_ns = host_ns;
+  return f;
 }
 
 hmdtrack::PushSource& push_source(hmdtrack_live* live) {
@@ -501,10 +513,8 @@ hmdtrack_status hmdtrack_live_push(hmdtrack_live* live, int32_t role, const void
                                    int64_t device_ns, int64_t host_ns) {
   return guarded(__func__, [&] {
     hmdtrack::PushSource& push = push_source(require(live, "live"));
-    check_frame(declared(live, role_of(role)), data, size, stride);
-    return push.push(role_of(role), static_cast<const std::uint8_t*>(data), stride, device_ns, host_ns)
-               ? HMDTRACK_OK
-               : HMDTRACK_NOT_DELIVERED;
+    const hmdtrack::Frame f = pushed_frame(declared(live, role_of(role)), data, size, stride, device_ns, host_ns);
+    return push.push(f) ? HMDTRACK_OK : HMDTRACK_NOT_DELIVERED;
   });
 }
 
@@ -514,17 +524,7 @@ hmdtrack_status hmdtrack_live_push_lent(hmdtrack_live* live, int32_t role, const
   bool handed_over = false;  // once PushSource has the frame, it releases it, whatever happens
   const hmdtrack_status status = guarded(__func__, [&] {
     hmdtrack::PushSource& push = push_source(require(live, "live"));
-    const hmdtrack::SourceCamera& c = declared(live, role_of(role));
-    check_frame(c, data, size, stride);
-    hmdtrack::Frame f;
-    f.role = c.role;
-    f.format = c.format;
-    f.width = c.width;
-    f.height = c.height;
-    f.stride = stride;
-    f.data = static_cast<const std::uint8_t*>(data);
-    f.device_ns = device_ns;
-    f.host_ns = host_ns;
+    const hmdtrack::Frame f = pushed_frame(declared(live, role_of(role)), data, size, stride, device_ns, host_ns);
     handed_over = true;
     return push.push_lent(f, release, context) ? HMDTRACK_OK : HMDTRACK_NOT_DELIVERED;
   });

@@ -70,42 +70,53 @@ const SourceCamera& PushSource::camera(CameraRole role) const {
   throw Error("PushSource: no camera with role '" + std::string(to_string(role)) + "' was declared");
 }
 
-bool PushSource::push(CameraRole role, const std::uint8_t* data, int stride, Timestamp device_ns, Timestamp host_ns) {
-  const SourceCamera& cam = camera(role);
-  const int row = cam.width * bytes_per_pixel(cam.format);
-  if (data == nullptr || stride < row) {
-    throw Error("PushSource::push: " + std::string(to_string(role)) + ": stride " + std::to_string(stride) +
-                " is less than a row of " + std::to_string(row) + " bytes");
+void PushSource::check(const Frame& frame, const char* what) const {
+  const SourceCamera& cam = camera(frame.role);
+  const std::string role(to_string(frame.role));
+  if (frame.width != cam.width || frame.height != cam.height || frame.format != cam.format) {
+    throw Error(std::string(what) + ": " + role + ": frame is " + std::to_string(frame.width) + "x" +
+                std::to_string(frame.height) + " " + std::string(to_string(frame.format)) + ", declared " +
+                std::to_string(cam.width) + "x" + std::to_string(cam.height) + " " + std::string(to_string(cam.format)));
   }
+  const int row = cam.width * bytes_per_pixel(cam.format);
+  if (frame.data == nullptr) throw Error(std::string(what) + ": " + role + ": no image data");
+  if (frame.stride < row) {
+    throw Error(std::string(what) + ": " + role + ": stride " + std::to_string(frame.stride) + " is less than a row of " +
+                std::to_string(row) + " bytes");
+  }
+}
+
+bool PushSource::push(const Frame& frame) {
+  check(frame, "PushSource::push");
   if (!begin_push()) return false;
   const PushRunning running{pushing_};
-  FrameRef frame = pool_.acquire();
-  if (!frame) return false;  // counted by the pool
-  Frame& h = frame.header();
-  h.host_ns = host_ns != 0 ? host_ns : monotonic_now();
-  h.device_ns = device_ns;
+  FrameRef ref = pool_.acquire();
+  if (!ref) return false;  // counted by the pool
+  Frame& h = ref.header();
+  h.host_ns = frame.host_ns != 0 ? frame.host_ns : monotonic_now();
+  h.device_ns = frame.device_ns;
   h.sequence = sequence_.fetch_add(1);
-  h.role = role;
-  h.format = cam.format;
-  h.width = cam.width;
-  h.height = cam.height;
+  h.role = frame.role;
+  h.format = frame.format;
+  h.width = frame.width;
+  h.height = frame.height;
+  const int row = frame.width * bytes_per_pixel(frame.format);
   h.stride = row;
-  for (int y = 0; y < cam.height; ++y) {
-    std::memcpy(frame.mutable_data() + static_cast<std::size_t>(y) * row, data + static_cast<std::size_t>(y) * stride, row);
+  for (int y = 0; y < frame.height; ++y) {
+    std::memcpy(ref.mutable_data() + static_cast<std::size_t>(y) * row,
+                frame.data + static_cast<std::size_t>(y) * frame.stride, row);
   }
-  sink_(std::move(frame));
+  sink_(std::move(ref));
   delivered_.fetch_add(1);
   return true;
 }
 
 bool PushSource::push_lent(const Frame& frame, void (*release)(void*), void* context) {
-  const SourceCamera& cam = camera(frame.role);
-  if (frame.width != cam.width || frame.height != cam.height || frame.format != cam.format || frame.data == nullptr ||
-      frame.stride < cam.width * bytes_per_pixel(cam.format)) {
+  try {
+    check(frame, "PushSource::push_lent");
+  } catch (...) {
     if (release != nullptr) release(context);
-    throw Error("PushSource::push_lent: " + std::string(to_string(frame.role)) + ": frame is " + std::to_string(frame.width) +
-                "x" + std::to_string(frame.height) + " " + std::string(to_string(frame.format)) + ", declared " +
-                std::to_string(cam.width) + "x" + std::to_string(cam.height) + " " + std::string(to_string(cam.format)));
+    throw;
   }
   if (!begin_push()) {
     if (release != nullptr) release(context);
