@@ -161,8 +161,12 @@ def test_devices_lists_no_camera_on_a_machine_without_one():
     p = subprocess.run([sys.executable, "-m", "hmdtrack", "devices", "--json"], capture_output=True, text=True,
                        timeout=60)
     assert p.returncode == 0, p.stderr
-    found = json.loads(p.stdout)["v4l2"]
+    report = json.loads(p.stdout)
+    found = report["v4l2"]
     assert isinstance(found, list) and len(found) <= len(glob.glob("/dev/video*"))
+    assert isinstance(report["oak"], list)  # depthai is installed here (requirements/dev.txt)
+    text = subprocess.run([sys.executable, "-m", "hmdtrack", "devices"], capture_output=True, text=True, timeout=60)
+    assert text.returncode == 0 and ("no OAK devices" in text.stdout) == (not report["oak"]), text.stdout
 
 
 def test_run_places_the_inference_thread_as_told(real_recording, default_model):

@@ -4,12 +4,17 @@ test_installed_sdk.py)."""
 
 from __future__ import annotations
 
+import importlib.util
+import io
 import subprocess
 import sys
+import threading
+import time
 
 import hmdtrack
 import numpy as np
 from conftest import REPO
+from test_oak import _frame, _tracker_and_queues
 
 
 def test_pushed_camera_frames_track_as_the_replay_tracker(real_recording, default_model):
@@ -28,3 +33,55 @@ def test_pushed_camera_frames_track_as_the_replay_tracker(real_recording, defaul
                                atol=1e-6)
     assert run.stderr.startswith("hold a neutral face for") and "neutral hold done" in run.stderr
     assert "headset frames out: 52" in run.stderr
+
+
+def _sample(name):
+    spec = importlib.util.spec_from_file_location(name, REPO / "samples" / "python" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_oak_sample_streams_z_from_depthai_queues(real_recording, default_model):
+    reader = hmdtrack.RecordingReader(str(real_recording))
+    expected = list(hmdtrack.Tracker(str(real_recording), str(default_model)))
+    tracker, queues = _tracker_and_queues(reader, default_model)
+    frames = sorted((int(t), role, k) for role in hmdtrack.ROLES
+                    for k, t in enumerate(reader.timestamps(reader.camera_for_role(role))))
+
+    def device():  # every frame of the three cameras in capture order, then the device goes away
+        for n, (t, role, k) in enumerate(frames):
+            queues[role].send(_frame(reader.read_image(reader.camera_for_role(role), k), t, sequence=k))
+            # Paced as cameras are: each frame is in before the next is captured (three threads racing through a
+            # recording would reach the synchronizer frames apart, which it drops and counts).
+            while tracker.stats["frames_in"] <= n:
+                time.sleep(0.0005)
+        for q in queues.values():
+            q.close()
+
+    # The sample's timed hold (main's --neutral-hold): the recording's, from its first headset frame.
+    tracker.hold_neutral_for((reader.neutral_hold_end - expected[0].timestamp // 1000 * 1000) / 1e9)
+    out = io.StringIO()
+    cameras = threading.Thread(target=device)
+    cameras.start()
+    stats = _sample("oak_capture").stream(tracker, queues, out)
+    cameras.join()
+    rows = [line.split() for line in out.getvalue().splitlines()]
+    assert stats["frames_in"] == len(frames) and stats["results"] == len(expected) == len(rows)
+    assert [int(r[0]) for r in rows] == [e.timestamp // 1000 * 1000 for e in expected]  # depthai's microseconds
+    assert [r[1] == "1" for r in rows] == [e.neutral_hold for e in expected]
+    np.testing.assert_allclose(np.array([[float(v) for v in r[2:]] for r in rows]), np.stack([e.z for e in expected]),
+                               atol=1e-6)
+
+
+def test_the_oak_sample_says_when_there_is_no_device(default_model):
+    from hmdtrack.oak import devices
+
+    if devices():
+        import pytest
+
+        pytest.skip("an OAK is attached")
+    run = subprocess.run([sys.executable, str(REPO / "samples" / "python" / "oak_capture.py"), "--model",
+                          str(default_model), "--camera", "mouth=CAM_A", "eye_left=CAM_B", "eye_right=CAM_C"],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 1 and "oak_capture: no OAK device found" in run.stderr, run.stderr

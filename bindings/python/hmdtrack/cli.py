@@ -231,8 +231,9 @@ def _devices(args: argparse.Namespace) -> int:
     from ._core import v4l2_devices
 
     found = v4l2_devices(sorted(glob.glob("/dev/video*"), key=lambda p: (len(p), p)))
+    oak = _oak_devices()
     if args.json:
-        print(json.dumps({"v4l2": found}))
+        print(json.dumps({"v4l2": found, "oak": oak}))
         return 0
     if not found:
         print("no V4L2 capture devices (/dev/video*)")
@@ -241,7 +242,22 @@ def _devices(args: argparse.Namespace) -> int:
         for f in d["formats"]:
             sizes = " ".join(f"{w}x{h}" for w, h in f["sizes"]) or "(sizes not listed)"
             print(f"  {f['fourcc']:4s} {f['description']}: {sizes}")
+    if oak is None:
+        print("OAK devices: not looked for (depthai is not installed: pip install 'hmdtrack[oak]')")
+    elif not oak:
+        print("no OAK devices (depthai)")
+    for d in oak or []:
+        print(f"OAK {d['id']}: {d['name']} ({d['platform']}, {d['protocol']}, {d['state']})")
     return 0
+
+
+def _oak_devices() -> list[dict] | None:
+    """The OAK devices depthai finds (samples/python/oak_capture.py); None when depthai is not installed."""
+    try:
+        from .oak import devices
+    except ImportError:
+        return None
+    return devices()
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -459,7 +475,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--json", action="store_true", help="one JSON object on stdout")
     ev.set_defaults(func=_eval)
 
-    dv = sub.add_parser("devices", help="the V4L2 cameras on this machine and what they offer")
+    dv = sub.add_parser("devices", help="the V4L2 cameras on this machine and what they offer, and the OAK devices "
+                                        "depthai finds")
     dv.add_argument("--json", action="store_true", help="one JSON object on stdout")
     dv.set_defaults(func=_devices)
 
