@@ -9,6 +9,7 @@ add_library(hmdtrack STATIC
   src/util/yaml_fields.cpp
   src/record/reader.cpp
   src/record/writer.cpp
+  src/record/recorder.cpp
   src/sync/synchronizer.cpp
   src/calibration/headset_calibration.cpp
   src/capture/frame.cpp

@@ -2,6 +2,7 @@
 find_package(GTest REQUIRED)
 add_executable(hmdtrack_tests
   test_recording.cpp
+  test_recorder.cpp
   test_sync.cpp
   test_preprocess.cpp
   test_npy.cpp

@@ -6,6 +6,7 @@
 
 #include <linux/videodev2.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <chrono>
@@ -16,10 +17,13 @@
 #include <thread>
 
 #include "hmdtrack/error.hpp"
+#include "hmdtrack/recorder.hpp"
 #include "hmdtrack/v4l2_source.hpp"
+#include "temp_dir.hpp"
 
 using namespace hmdtrack;
 using namespace std::chrono_literals;
+using hmdtrack::test::TempDir;
 
 namespace {
 
@@ -226,6 +230,32 @@ TEST(V4l2, StreamsZeroCopyFramesWithKernelTimestampsAndRequeuesThem) {
   for (std::size_t i = 0; i < seen.size(); ++i) {
     EXPECT_EQ(seen[i].first, 5'000'000'000LL + static_cast<Timestamp>(i) * 11'111'000);  // the kernel's stamp
     EXPECT_EQ(seen[i].second, static_cast<int>(i & 0xff));                            // the frame's pixels
+  }
+}
+
+TEST(V4l2, RecordsACameraWithItsKernelTimestampsAndWithoutTheDriversRowPadding) {
+  auto fake = std::make_shared<FakeV4l2>();
+  TempDir dir;
+  {
+    Recorder recorder(std::make_unique<V4l2Source>(std::vector<V4l2Camera>{camera("/dev/video0")}, fake, 4),
+                      dir.path() / "live", {});
+    recorder.start();
+    for (int i = 0; i < 500 && recorder.stats().written < 20; ++i) std::this_thread::sleep_for(2ms);
+    recorder.stop();
+    EXPECT_EQ(recorder.stats().dropped, 0u);
+    EXPECT_EQ(recorder.stats().written, recorder.stats().frames_in);
+  }
+  const RecordingReader rec(dir.path() / "live");
+  ASSERT_EQ(rec.cameras().size(), 1u);
+  EXPECT_EQ(rec.cameras()[0].width, 64);
+  EXPECT_EQ(rec.cameras()[0].rate_hz, 90.0);
+  ASSERT_GE(rec.frames(0).size(), 20u);
+  Image im;
+  for (std::size_t i = 0; i < rec.frames(0).size(); ++i) {
+    EXPECT_EQ(rec.frames(0)[i].timestamp, 5'000'000'000LL + static_cast<Timestamp>(i) * 11'111'000);
+    rec.read_image(0, i, im);
+    ASSERT_EQ(im.width(), 64);
+    EXPECT_EQ(std::count(im.data(), im.data() + 64 * 48, static_cast<std::uint8_t>(i & 0xff)), 64 * 48) << i;
   }
 }
 

@@ -35,6 +35,38 @@ _CPU_HELP = ("the CPU the inference thread runs on, alone among the tracker's th
              "ONNX Runtime runs on one thread), none (the OS places every thread) or a CPU number")
 
 
+def _size(text: str, option: str, command: str) -> tuple[int, int] | None:
+    """WIDTHxHEIGHT, or None after saying what was wrong."""
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        print(f"hmdtrack {command}: {option} must be WIDTHxHEIGHT, got {text!r}", file=sys.stderr)
+        return None
+    return width, height
+
+
+def _pairs(items: list[str], option: str, what: str, command: str) -> dict[str, str] | None:
+    """ROLE=VALUE items as a dict, or None after saying which item was not one."""
+    out = {}
+    for item in items:
+        role, sep, value = item.partition("=")
+        if not sep:
+            print(f"hmdtrack {command}: {option} expects ROLE={what}, got {item!r}", file=sys.stderr)
+            return None
+        out[role] = value
+    return out
+
+
+def _v4l2_cameras(args: argparse.Namespace, command: str) -> list[dict] | None:
+    """The --v4l2 cameras as LiveTracker.v4l2 and Recorder.v4l2 take them, or None after saying what was wrong."""
+    size = _size(args.v4l2_size, "--v4l2-size", command)
+    devices = _pairs(args.v4l2, "--v4l2", "DEVICE", command)
+    if size is None or devices is None:
+        return None
+    return [{"device": device, "role": role, "width": str(size[0]), "height": str(size[1]),
+             "format": args.v4l2_format, "rate_hz": str(args.v4l2_fps)} for role, device in devices.items()]
+
+
 def _run(args: argparse.Namespace) -> int:
     osc = None
     if args.osc is not None:
@@ -59,19 +91,9 @@ def _run(args: argparse.Namespace) -> int:
             return 2
         _dump_inputs(args)
     if args.v4l2:
-        try:
-            width, height = (int(v) for v in args.v4l2_size.lower().split("x"))
-        except ValueError:
-            print(f"hmdtrack run: --v4l2-size must be WIDTHxHEIGHT, got {args.v4l2_size!r}", file=sys.stderr)
+        cameras = _v4l2_cameras(args, "run")
+        if cameras is None:
             return 2
-        cameras = []
-        for item in args.v4l2:
-            role, sep, device = item.partition("=")
-            if not sep:
-                print(f"hmdtrack run: --v4l2 expects ROLE=DEVICE, got {item!r}", file=sys.stderr)
-                return 2
-            cameras.append({"device": device, "role": role, "width": str(width), "height": str(height),
-                            "format": args.v4l2_format, "rate_hz": str(args.v4l2_fps)})
         tracker = LiveTracker.v4l2(cameras, str(args.model), **common)
         args.realtime = True
     else:
@@ -221,6 +243,91 @@ def _eval(args: argparse.Namespace) -> int:
         for m in rep["models"]:
             print(f"  {m['path']} ({m['encoder']}): r2 {m['r2']:.4f}  nmse {m['nmse']:.4f}  "
                   f"per-dim r2 median {m['per_dim_r2_median']:.4f}")
+    return 0
+
+
+def _record(args: argparse.Namespace) -> int:
+    import json
+
+    from . import Recorder
+
+    sources = [args.recording is not None, bool(args.v4l2), bool(args.oak)]
+    if sum(sources) != 1:
+        print("hmdtrack record: give one of --recording DIR, --v4l2 ROLE=DEVICE ... or --oak ROLE=SOCKET ...",
+              file=sys.stderr)
+        return 2
+    if args.seconds is not None and not args.seconds > 0:
+        print(f"hmdtrack record: --seconds must be positive, got {args.seconds:g}", file=sys.stderr)
+        return 2
+    live = args.recording is None
+    if live and args.seconds is None:
+        print("note: recording until Ctrl-C (--seconds S stops after S seconds)", file=sys.stderr)
+    hold = args.neutral_hold
+    if hold is None and live:
+        hold = 1.0  # a live session opens with the wearer's hold, as `hmdtrack run --v4l2` asks for one
+    if hold is not None and hold < 0:
+        print(f"hmdtrack record: --neutral-hold must not be negative, got {hold:g}", file=sys.stderr)
+        return 2
+    common = {"neutral_hold": hold or None, "domain": "real", "headset_id": args.headset_id,
+              "calibration": None if args.calibration is None else str(args.calibration)}
+    feeder = pipeline = None
+    try:
+        if args.recording is not None:
+            recorder = Recorder.replay(str(args.recording), str(args.out), realtime=args.realtime,
+                                       metadata={"recorded_from": f"replay of {args.recording}"}, **common)
+        elif args.v4l2:
+            cameras = _v4l2_cameras(args, "record")
+            if cameras is None:
+                return 2
+            recorder = Recorder.v4l2(cameras, str(args.out),
+                                     metadata={"recorded_from": "v4l2 " + " ".join(args.v4l2)}, **common)
+        else:
+            from .oak import OakFeeder, open_oak
+
+            size, sockets = _size(args.oak_size, "--oak-size", "record"), _pairs(args.oak, "--oak", "SOCKET", "record")
+            if size is None or sockets is None:
+                return 2
+            cameras = [{"role": role, "width": str(size[0]), "height": str(size[1]), "rate_hz": str(args.oak_fps)}
+                       for role in sockets]
+            pipeline, queues = open_oak(sockets, size[0], size[1], args.oak_fps)
+            recorder = Recorder.push_source(cameras, str(args.out), lossless=False,
+                                            metadata={"recorded_from": "oak " + " ".join(args.oak)}, **common)
+            feeder = OakFeeder(recorder, queues)
+    except ImportError as e:
+        print(f"hmdtrack record: {e}", file=sys.stderr)
+        return 1
+    if live and hold:
+        print(f"hold a neutral face for {hold:g} s: relax it and look straight ahead", file=sys.stderr)
+    started = time.monotonic()
+    recorder.start()
+    if feeder is not None:
+        feeder.start()
+    try:
+        while not recorder.wait(0.5):
+            if args.seconds is not None and time.monotonic() - started >= args.seconds:
+                break
+            if not args.quiet and not args.json:
+                s = recorder.stats
+                print(f"\r{time.monotonic() - started:6.1f} s  frames {s['written']}  dropped {s['dropped']}", end="",
+                      file=sys.stderr, flush=True)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if feeder is not None:
+            feeder.stop()
+        recorder.stop()
+        if pipeline is not None:
+            pipeline.stop()
+    if feeder is not None:
+        feeder.join(0.0)  # raises what stopped the feeding, if something did
+    s = recorder.stats
+    if args.json:
+        print(json.dumps({"recording": str(args.out), **s}))
+    else:
+        if not args.quiet:
+            print(file=sys.stderr)
+        print(f"wrote {args.out}: {s['written']} frames ({', '.join(map(str, s['written_by_camera']))} by camera), "
+              f"dropped {s['dropped']}, out of order {s['out_of_order']}", file=sys.stderr)
     return 0
 
 
@@ -474,6 +581,31 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--int8", action="store_true", help="also score the int8 encoder of packages that have one")
     ev.add_argument("--json", action="store_true", help="one JSON object on stdout")
     ev.set_defaults(func=_eval)
+
+    rec = sub.add_parser("record", help="record live cameras (or a replay) into a recording: fixtures for "
+                                        "hardware-in-the-loop tests")
+    rec.add_argument("--out", type=Path, required=True, help="the new recording's folder (docs/recording-format.md)")
+    rec.add_argument("--recording", type=Path, help="record a recording's replay (deterministic: frame for frame)")
+    rec.add_argument("--realtime", action="store_true", help="--recording: paced like live cameras (may drop)")
+    rec.add_argument("--v4l2", nargs="+", metavar="ROLE=DEVICE", help="V4L2 cameras, e.g. mouth=/dev/video0 ...")
+    rec.add_argument("--v4l2-size", default="400x400", help="V4L2 capture size WIDTHxHEIGHT")
+    rec.add_argument("--v4l2-format", default="gray8", choices=("gray8", "gray16", "yuyv"),
+                     help="V4L2 pixel format (YUYV: its Y plane is recorded)")
+    rec.add_argument("--v4l2-fps", type=float, default=90.0)
+    rec.add_argument("--oak", nargs="+", metavar="ROLE=SOCKET",
+                     help="an OAK's cameras (depthai), e.g. mouth=CAM_A eye_left=CAM_B eye_right=CAM_C")
+    rec.add_argument("--oak-size", default="400x400", help="OAK capture size WIDTHxHEIGHT (GRAY8)")
+    rec.add_argument("--oak-fps", type=float, default=90.0)
+    rec.add_argument("--seconds", type=float, help="stop after this long (default: at a replay's end, or Ctrl-C)")
+    rec.add_argument("--neutral-hold", type=float, metavar="SECONDS",
+                     help="the session opens with the wearer's face at rest for SECONDS from the first frame: the "
+                          "recording's neutral hold (default 1 for live cameras; a replay keeps its recording's)")
+    rec.add_argument("--calibration", type=Path,
+                     help="headset calibration file: each camera's intrinsics and pose into sensor.yaml")
+    rec.add_argument("--headset-id", default="", help="written to hmdtrack.yaml")
+    rec.add_argument("--json", action="store_true", help="one JSON object on stdout: what was written and dropped")
+    rec.add_argument("--quiet", action="store_true", help="no progress line")
+    rec.set_defaults(func=_record)
 
     dv = sub.add_parser("devices", help="the V4L2 cameras on this machine and what they offer, and the OAK devices "
                                         "depthai finds")

@@ -23,7 +23,7 @@ from collections.abc import Iterator, Mapping
 
 import numpy as np
 
-from ._core import Error, LiveTracker
+from ._core import Error, LiveTracker, Recorder
 
 
 @contextlib.contextmanager
@@ -82,14 +82,15 @@ def gray_image(frame: dai.ImgFrame) -> np.ndarray:
 
 
 class OakFeeder:
-    """Pushes the frames of depthai output queues, one per headset camera role, into `tracker` (made by
-    `LiveTracker.push_source` with those cameras' sizes): one thread a queue, zero-copy (the message's buffer
+    """Pushes the frames of depthai output queues, one per headset camera role, into `tracker`: a tracker made
+    by `LiveTracker.push_source`, or a `Recorder.push_source`, with those cameras' sizes (anything with `push`
+    and `end_of_stream`). One thread a queue, zero-copy (the message's buffer
     stays alive until the pipeline lets go of it). When every queue has closed (the device went away or the
     pipeline stopped) the stream ends (`end_of_stream`). A frame the tracker refuses — not the declared size or
     type — stops the feeding and `join()` raises its error; frames not taken (a full queue in real time) are
     counted, as the tracker counts them."""
 
-    def __init__(self, tracker: LiveTracker, queues: Mapping[str, dai.MessageQueue], poll_s: float = 0.1):
+    def __init__(self, tracker: LiveTracker | Recorder, queues: Mapping[str, dai.MessageQueue], poll_s: float = 0.1):
         if not queues:
             raise Error("OakFeeder: no queues")
         self._tracker = tracker

@@ -149,6 +149,26 @@ SourceCamera camera_arg(const std::map<std::string, std::string>& c, const char*
   return s;
 }
 
+/// V4L2 cameras described by dicts of strings: device, role, width, height[, format, rate_hz, exposure].
+std::vector<V4l2Camera> v4l2_cameras_arg(const std::vector<std::map<std::string, std::string>>& cameras) {
+  std::vector<V4l2Camera> cams;
+  for (const auto& c : cameras) {
+    const SourceCamera s = camera_arg(c, "v4l2");
+    V4l2Camera v;
+    auto device = c.find("device");
+    if (device == c.end()) throw Error("v4l2 camera: missing 'device'");
+    v.device = device->second;
+    v.role = s.role;
+    v.width = s.width;
+    v.height = s.height;
+    v.format = s.format;
+    v.rate_hz = s.rate_hz;
+    if (c.count("exposure")) v.exposure = std::stoi(c.at("exposure"));
+    cams.push_back(v);
+  }
+  return cams;
+}
+
 /// A live tracker over `source` with the optional OSC and CSV sinks, made with the GIL released.
 LiveTracker* make_live(std::unique_ptr<FrameSource> source, const std::filesystem::path& model,
                        const LiveTrackerOptions& options, const std::optional<std::pair<std::string, int>>& osc,
@@ -190,11 +210,77 @@ void drop_lent_arrays() {  // with the GIL held
 
 }  // namespace
 
-// The push source of a tracker made by push_source(), for LiveTracker.`what`.
-static PushSource& pushed_source(LiveTracker& t, const char* what) {
-  auto* push = dynamic_cast<PushSource*>(&t.source());
-  if (push == nullptr) throw Error(std::string("LiveTracker.") + what + ": this tracker's source is not a push source");
+// The push source of a tracker or recorder made by push_source(), for `what` (the method's name).
+static PushSource& pushed_source(FrameSource& source, const char* what) {
+  auto* push = dynamic_cast<PushSource*>(&source);
+  if (push == nullptr) throw Error(std::string(what) + ": its source is not a push source");
   return *push;
+}
+
+// One numpy image into a push source: lent zero-copy (the array kept alive until the pipeline lets go of it) or
+// copied. The frame is checked against the declared camera by either push.
+static bool push_array(PushSource& push, const std::string& role_name, nb::handle array, Timestamp device_ns,
+                       Timestamp host_ns, bool copy, const char* what) {
+  drop_lent_arrays();
+  // Read-only arrays too (a camera driver's buffer, np.frombuffer): push only reads.
+  nb::ndarray<nb::ro, nb::ndim<2>, nb::device::cpu> image;
+  if (!nb::try_cast(array, image)) {
+    throw Error(std::string(what) + ": " + role_name + ": image must be a 2-D numpy array (height, width), got " +
+                nb::cast<std::string>(nb::repr(array.type())));
+  }
+  const CameraRole role = headset_role_arg(role_name);
+  PixelFormat format = PixelFormat::gray8;
+  if (image.dtype() == nb::dtype<std::uint16_t>()) format = PixelFormat::gray16;
+  else if (image.dtype() != nb::dtype<std::uint8_t>()) throw Error(std::string(what) + ": image must be uint8 or uint16");
+  if (image.stride(1) != 1) throw Error(std::string(what) + ": image rows must be contiguous");
+  Frame f;
+  f.role = role;
+  f.format = format;
+  f.width = static_cast<int>(image.shape(1));
+  f.height = static_cast<int>(image.shape(0));
+  f.stride = static_cast<int>(image.stride(0)) * bytes_per_pixel(format);
+  f.data = static_cast<const std::uint8_t*>(image.data());
+  f.device_ns = device_ns;
+  f.host_ns = host_ns;
+  if (copy) {
+    nb::gil_scoped_release release;
+    return push.push(f);
+  }
+  PyObject* owner = array.ptr();  // the numpy array lives until the pipeline lets go
+  Py_INCREF(owner);
+  nb::gil_scoped_release release;
+  return push.push_lent(f, &lent_release, owner);
+}
+
+// Recorder options and description from the Python keywords.
+static RecorderOptions recorder_options(std::size_t buffers, bool lossless, std::optional<double> neutral_hold_s,
+                                        const std::optional<std::filesystem::path>& calibration) {
+  RecorderOptions o;
+  o.buffers = buffers;
+  o.lossless = lossless;
+  if (neutral_hold_s) {
+    if (!(*neutral_hold_s > 0) || !(*neutral_hold_s < 9e9)) {
+      throw Error("Recorder: a neutral hold lasts a positive time, got " + std::to_string(*neutral_hold_s) + " s");
+    }
+    o.neutral_hold = std::chrono::nanoseconds(static_cast<std::int64_t>(std::llround(*neutral_hold_s * 1e9)));
+  }
+  if (calibration) o.calibration = HeadsetCalibration::load(*calibration);
+  return o;
+}
+
+static RecordingInfo recording_info(const std::string& domain, const std::string& headset_id,
+                                    const std::map<std::string, std::string>& metadata) {
+  RecordingInfo info;
+  info.domain = domain;
+  info.headset_id = headset_id;
+  info.metadata = metadata;
+  return info;
+}
+
+static Recorder* make_recorder(std::unique_ptr<FrameSource> source, const std::filesystem::path& out, RecordingInfo info,
+                               RecorderOptions options) {
+  nb::gil_scoped_release release;
+  return new Recorder(std::move(source), out, std::move(info), std::move(options));
 }
 
 NB_MODULE(_core, m) {
@@ -593,21 +679,7 @@ NB_MODULE(_core, m) {
                              int threads, bool int8, std::optional<std::pair<std::string, int>> osc,
                              std::optional<std::filesystem::path> csv, std::optional<std::filesystem::path> calibration,
                              const std::string& provider, std::optional<int> inference_cpu, int session_horizon) {
-            std::vector<V4l2Camera> cams;
-            for (const auto& c : cameras) {
-              const SourceCamera s = camera_arg(c, "v4l2");
-              V4l2Camera v;
-              auto device = c.find("device");
-              if (device == c.end()) throw Error("v4l2 camera: missing 'device'");
-              v.device = device->second;
-              v.role = s.role;
-              v.width = s.width;
-              v.height = s.height;
-              v.format = s.format;
-              v.rate_hz = s.rate_hz;
-              if (c.count("exposure")) v.exposure = std::stoi(c.at("exposure"));
-              cams.push_back(v);
-            }
+            const std::vector<V4l2Camera> cams = v4l2_cameras_arg(cameras);
             LiveTrackerOptions options;
             options.encoder = {threads, int8, provider, /*spin=*/false};
             options.encoder.session_horizon = session_horizon;
@@ -640,43 +712,14 @@ NB_MODULE(_core, m) {
           "'rate_hz': '90'}, ...]. realtime: a full queue drops its oldest frame; else push() waits.")
       .def("push", [](LiveTracker& t, const std::string& role_name, nb::handle array, Timestamp device_ns,
                       Timestamp host_ns, bool copy) {
-            drop_lent_arrays();
-            // Read-only arrays too (a camera driver's buffer, np.frombuffer): push only reads.
-            nb::ndarray<nb::ro, nb::ndim<2>, nb::device::cpu> image;
-            if (!nb::try_cast(array, image)) {
-              throw Error("LiveTracker.push: " + role_name + ": image must be a 2-D numpy array (height, width), got " +
-                          nb::cast<std::string>(nb::repr(array.type())));
-            }
-            PushSource* push = &pushed_source(t, "push");
-            const CameraRole role = headset_role_arg(role_name);
-            PixelFormat format = PixelFormat::gray8;
-            if (image.dtype() == nb::dtype<std::uint16_t>()) format = PixelFormat::gray16;
-            else if (image.dtype() != nb::dtype<std::uint8_t>()) throw Error("LiveTracker.push: image must be uint8 or uint16");
-            const int bpp = bytes_per_pixel(format);
-            if (image.stride(1) != 1) throw Error("LiveTracker.push: image rows must be contiguous");
-            Frame f;  // checked against the declared camera by either push
-            f.role = role;
-            f.format = format;
-            f.width = static_cast<int>(image.shape(1));
-            f.height = static_cast<int>(image.shape(0));
-            f.stride = static_cast<int>(image.stride(0)) * bpp;
-            f.data = static_cast<const std::uint8_t*>(image.data());
-            f.device_ns = device_ns;
-            f.host_ns = host_ns;
-            if (copy) {
-              nb::gil_scoped_release release;
-              return push->push(f);
-            }
-            PyObject* owner = array.ptr();  // the numpy array lives until the pipeline lets go
-            Py_INCREF(owner);
-            nb::gil_scoped_release release;
-            return push->push_lent(f, &lent_release, owner);
+            return push_array(pushed_source(t.source(), "LiveTracker.push"), role_name, array, device_ns, host_ns, copy,
+                              "LiveTracker.push");
           }, "role"_a, "image"_a, "device_ns"_a, "host_ns"_a = 0, "copy"_a = false,
           "Delivers one camera frame (zero-copy unless copy=True: the array is kept alive until the pipeline is "
           "done with it, and must not be written meanwhile). False when it was not taken (not started, after "
           "end_of_stream(), or no room).")
       .def("end_of_stream", [](LiveTracker& t) {
-            pushed_source(t, "end_of_stream").end_of_stream();
+            pushed_source(t.source(), "LiveTracker.end_of_stream").end_of_stream();
           },
           "No more frames will be pushed (the cameras closed): later pushes are not taken, and once every frame "
           "pushed has gone through `finished` is True and next() returns None after the last result "
@@ -754,4 +797,92 @@ NB_MODULE(_core, m) {
       .def_prop_ro("source_neutral_hold_end", [](LiveTracker& t) { return t.source().neutral_hold_end(); },
                    "the instant (ns) before which its source's own session holds the face at rest (a replayed "
                    "recording's metadata neutral_hold_end_ns), or None");
+
+  nb::class_<Recorder>(m, "Recorder",
+                       "Writes a source's frames into a new recording (docs/recording-format.md): one writer thread a "
+                       "camera, each frame under its capture timestamp; complete once stop() has returned.")
+      .def_static("replay", [](const std::filesystem::path& recording, const std::filesystem::path& out, bool realtime,
+                               double speed, std::size_t buffers, std::optional<double> neutral_hold,
+                               std::optional<std::filesystem::path> calibration, const std::string& domain,
+                               const std::string& headset_id, const std::map<std::string, std::string>& metadata) {
+            ReplayOptions replay;
+            replay.realtime = realtime;
+            replay.speed = speed;
+            return make_recorder(std::make_unique<ReplaySource>(recording, replay), out,
+                                 recording_info(domain, headset_id, metadata),
+                                 recorder_options(buffers, /*lossless=*/!realtime, neutral_hold, calibration));
+          }, "recording"_a, "out"_a, "realtime"_a = false, "speed"_a = 1.0, "buffers"_a = 256,
+          "neutral_hold"_a = nb::none(), "calibration"_a = nb::none(), "domain"_a = "real", "headset_id"_a = "",
+          "metadata"_a = std::map<std::string, std::string>{}, nb::rv_policy::take_ownership,
+          "A recording's headset cameras recorded again: deterministic (every frame, the same as the original) or "
+          "realtime (paced like live cameras; a frame finding no free buffer is lost and counted). Its neutral hold "
+          "is kept unless neutral_hold (seconds from the first frame) is given.")
+      .def_static("v4l2", [](const std::vector<std::map<std::string, std::string>>& cameras,
+                             const std::filesystem::path& out, std::size_t buffers, std::optional<double> neutral_hold,
+                             std::optional<std::filesystem::path> calibration, const std::string& domain,
+                             const std::string& headset_id, const std::map<std::string, std::string>& metadata) {
+            return make_recorder(std::make_unique<V4l2Source>(v4l2_cameras_arg(cameras)), out,
+                                 recording_info(domain, headset_id, metadata),
+                                 recorder_options(buffers, /*lossless=*/false, neutral_hold, calibration));
+          }, "cameras"_a, "out"_a, "buffers"_a = 256, "neutral_hold"_a = nb::none(), "calibration"_a = nb::none(),
+          "domain"_a = "real", "headset_id"_a = "", "metadata"_a = std::map<std::string, std::string>{},
+          nb::rv_policy::take_ownership,
+          "V4L2 cameras recorded (cameras as for LiveTracker.v4l2): their kernel timestamps, the Y plane of YUYV.")
+      .def_static("push_source", [](const std::vector<std::map<std::string, std::string>>& cameras,
+                                    const std::filesystem::path& out, bool lossless, std::size_t buffers,
+                                    std::optional<double> neutral_hold, std::optional<std::filesystem::path> calibration,
+                                    const std::string& domain, const std::string& headset_id,
+                                    const std::map<std::string, std::string>& metadata) {
+            std::vector<SourceCamera> cams;
+            for (const auto& c : cameras) cams.push_back(camera_arg(c, "push"));
+            return make_recorder(std::make_unique<PushSource>(cams), out, recording_info(domain, headset_id, metadata),
+                                 recorder_options(buffers, lossless, neutral_hold, calibration));
+          }, "cameras"_a, "out"_a, "lossless"_a = true, "buffers"_a = 256, "neutral_hold"_a = nb::none(),
+          "calibration"_a = nb::none(), "domain"_a = "real", "headset_id"_a = "",
+          "metadata"_a = std::map<std::string, std::string>{}, nb::rv_policy::take_ownership,
+          "Frames pushed with push() recorded (cameras as for LiveTracker.push_source). lossless: push() waits for "
+          "the writers rather than lose a frame.")
+      .def("push", [](Recorder& r, const std::string& role_name, nb::handle array, Timestamp device_ns,
+                      Timestamp host_ns, bool copy) {
+            return push_array(pushed_source(r.source(), "Recorder.push"), role_name, array, device_ns, host_ns, copy,
+                              "Recorder.push");
+          }, "role"_a, "image"_a, "device_ns"_a, "host_ns"_a = 0, "copy"_a = false,
+          "One camera frame, as LiveTracker.push; False when it was not taken (not started, after end_of_stream()).")
+      .def("end_of_stream", [](Recorder& r) { pushed_source(r.source(), "Recorder.end_of_stream").end_of_stream(); },
+           "No more frames will be pushed: finished becomes True once every frame is written.")
+      .def("start", &Recorder::start, nb::call_guard<nb::gil_scoped_release>())
+      .def("stop", [](Recorder& r) {
+            {
+              nb::gil_scoped_release release;
+              r.stop();
+            }
+            drop_lent_arrays();
+          }, "Stops the source, writes what was taken and closes the recording (hmdtrack.yaml last).")
+      .def("wait", [](const Recorder& r, double timeout_s) {
+            // In short slices with the GIL released, so that Ctrl-C ends the wait.
+            const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+            while (true) {
+              bool done;
+              {
+                nb::gil_scoped_release release;
+                done = r.wait(std::chrono::milliseconds(50));
+              }
+              drop_lent_arrays();
+              if (done) return true;
+              if (PyErr_CheckSignals() != 0) throw nb::python_error();
+              if (std::chrono::steady_clock::now() >= deadline) return false;
+            }
+          }, "timeout"_a = 1.0, "True once the source has finished and every frame is written (False after timeout).")
+      .def_prop_ro("finished", &Recorder::finished)
+      .def_prop_ro("path", &Recorder::path)
+      .def_prop_ro("stats", [](const Recorder& r) {
+        const RecorderStats s = r.stats();
+        nb::dict d;
+        d["frames_in"] = s.frames_in;
+        d["written"] = s.written;
+        d["dropped"] = s.dropped;
+        d["out_of_order"] = s.out_of_order;
+        d["written_by_camera"] = s.written_by_camera;
+        return d;
+      });
 }

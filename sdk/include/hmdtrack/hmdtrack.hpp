@@ -13,6 +13,7 @@
 #include "hmdtrack/model_package.hpp"
 #include "hmdtrack/preprocess.hpp"
 #include "hmdtrack/queue.hpp"
+#include "hmdtrack/recorder.hpp"
 #include "hmdtrack/recording.hpp"
 #include "hmdtrack/source.hpp"
 #include "hmdtrack/sync.hpp"

@@ -114,8 +114,11 @@ class RecordingWriter {
 
   /// Declares a camera; its name is chosen as camN. Returns its index.
   std::size_t add_camera(CameraInfo camera);
-  /// Writes one frame as a PNG; the image must match the camera's size and format.
+  /// Writes one frame as a PNG; the image must match the camera's size and format. Calls for different
+  /// cameras may run at once (on threads of their own; the Recorder writes so).
   void write_frame(std::size_t camera, Timestamp timestamp, const ImageView& image);
+  /// Sets (or replaces) one metadata entry of hmdtrack.yaml, which close() writes.
+  void set_metadata(const std::string& key, const std::string& value);
   /// Writes groundtruth/NAME.csv and lists it in hmdtrack.yaml.
   void write_groundtruth(const std::string& name, const GroundTruthTable& table);
   /// Writes groundtruth/NAME.yaml and lists it in hmdtrack.yaml.

@@ -170,6 +170,11 @@ void RecordingWriter::write_frame(std::size_t camera, Timestamp timestamp, const
   cam.last = timestamp;
 }
 
+void RecordingWriter::set_metadata(const std::string& key, const std::string& value) {
+  impl_->check_open();
+  impl_->info.metadata[key] = value;
+}
+
 void RecordingWriter::write_groundtruth(const std::string& name, const GroundTruthTable& table) {
   impl_->check_open();
   if (!detail::is_plain_filename(name + ".csv")) throw Error("RecordingWriter::write_groundtruth: '" + name + "' is not a plain table name");
