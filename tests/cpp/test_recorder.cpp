@@ -177,6 +177,35 @@ TEST(Recorder, RefusesWhatItCannotRecord) {
   EXPECT_THROW(Recorder(std::make_unique<ReplaySource>(kRecording), dir.path() / "d", synthetic), Error);
 }
 
+TEST(Recorder, AWriterThatFailsLeavesARecordingTheReaderRefuses) {
+  TempDir dir;
+  const fs::path out = dir.path() / "failed";
+  RecorderOptions options;
+  options.lossless = true;
+  auto source = std::make_unique<PushSource>(std::vector<SourceCamera>{{CameraRole::mouth, 4, 2, PixelFormat::gray8, 30.0}});
+  PushSource* push = source.get();
+  Recorder recorder(std::move(source), out, {}, options);
+  recorder.start();
+  const std::vector<std::uint8_t> pixels(8, 7);
+  ASSERT_TRUE(push->push(mouth_frame(pixels, 1'000'000'000)));
+  for (int i = 0; i < 1000 && recorder.stats().written < 1; ++i) std::this_thread::sleep_for(1ms);
+  fs::remove_all(out / "mav0" / "cam0" / "data");  // the disk goes away under the writer
+  ASSERT_TRUE(push->push(mouth_frame(pixels, 1'033'333'333)));
+  ASSERT_TRUE(push->push(mouth_frame(pixels, 1'066'666'667)));  // taken and let go: the source is not held back
+  push->end_of_stream();
+  ASSERT_TRUE(recorder.wait(10s));
+  try {
+    recorder.stop();
+    ADD_FAILURE() << "stop() did not report the failed write";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("cannot write PNG"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(recorder.stats().written, 1u);
+  EXPECT_FALSE(fs::exists(out / "hmdtrack.yaml"));
+  EXPECT_THROW(RecordingReader{out}, Error);
+  recorder.stop();  // once reported, stop() has nothing more to do
+}
+
 TEST(Recorder, ALiveSourceLosesFramesWhenEveryBufferWaitsAndCountsThem) {
   // Not lossless, one buffer, frames pushed faster than PNGs are written: some are lost, each one counted, and
   // every frame is either written or counted.

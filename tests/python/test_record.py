@@ -128,5 +128,11 @@ def test_record_says_what_it_needs(tmp_path, real_recording):
         assert p.returncode == 2 and why in p.stderr, (args, p.stderr)
     p = hmdtrack_cli("record", "--out", str(tmp_path / "x"), "--v4l2", "mouth=/dev/hmdtrack-none")
     assert p.returncode == 1 and "/dev/hmdtrack-none" in p.stderr, p.stderr
+    from hmdtrack.oak import devices
+
+    if not devices():  # an OAK attached would be recorded
+        p = hmdtrack_cli("record", "--out", str(tmp_path / "x"), "--oak", "mouth=CAM_A", "--seconds", "1")
+        assert p.returncode == 1 and "no OAK device found" in p.stderr, p.stderr
+    assert not (tmp_path / "x").exists()  # nothing written where nothing was recorded
     with pytest.raises(hmdtrack.Error, match="neutral hold lasts a positive time"):
         hmdtrack.Recorder.replay(str(real_recording), str(tmp_path / "y"), neutral_hold=0.0)

@@ -125,6 +125,9 @@ class RecordingWriter {
   void write_transforms(const std::string& name, const TransformSet& transforms);
   /// Flushes everything; further writes throw.
   void close();
+  /// Gives the recording up: closes its files without writing hmdtrack.yaml, so that it is refused as
+  /// incomplete (a writer that failed half-way). Further writes throw; close() does nothing.
+  void abandon();
 
  private:
   struct Impl;

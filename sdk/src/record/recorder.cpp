@@ -231,7 +231,10 @@ void Recorder::stop() {
   for (auto& cam : d.cameras) {
     if (cam->thread.joinable()) cam->thread.join();
   }
-  if (d.error) std::rethrow_exception(d.error);  // no hmdtrack.yaml: the recording is incomplete and refused
+  if (d.error) {
+    d.writer.abandon();  // no hmdtrack.yaml: the recording is incomplete, and refused
+    std::rethrow_exception(d.error);
+  }
   const Timestamp first = d.first.load();
   if (d.options.neutral_hold && first != std::numeric_limits<Timestamp>::max()) {
     d.writer.set_metadata("neutral_hold_end_ns", std::to_string(first + d.options.neutral_hold->count()));

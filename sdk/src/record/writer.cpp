@@ -214,6 +214,12 @@ void RecordingWriter::write_transforms(const std::string& name, const TransformS
   impl_->list_groundtruth(name + ".yaml");
 }
 
+void RecordingWriter::abandon() {
+  if (!impl_ || impl_->closed) return;
+  impl_->closed = true;
+  for (auto& cam : impl_->cameras) cam.csv.close();
+}
+
 void RecordingWriter::close() {
   if (!impl_ || impl_->closed) return;
   impl_->closed = true;
