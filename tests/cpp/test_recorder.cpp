@@ -43,6 +43,26 @@ Frame mouth_frame(const std::vector<std::uint8_t>& pixels, Timestamp t) {
   return f;
 }
 
+/// An integrator's source that breaks its own declaration: a 4x2 mouth camera delivering an 8x8 frame.
+class LyingSource : public FrameSource {
+ public:
+  std::vector<SourceCamera> cameras() const override { return {{CameraRole::mouth, 4, 2, PixelFormat::gray8, 30.0}}; }
+  void start(FrameSink sink) override {
+    FrameRef f = pool_.acquire();
+    f.header().width = 8;
+    f.header().height = 8;
+    f.header().stride = 8;
+    f.header().device_ns = 1;
+    sink(std::move(f));
+  }
+  void stop() override {}
+  bool finished() const override { return true; }
+  SourceStats stats() const override { return {}; }
+
+ private:
+  FramePool pool_{1, 64};
+};
+
 }  // namespace
 
 TEST(Recorder, AReplayedRecordingIsWrittenAgainFrameForFrame) {
@@ -113,12 +133,13 @@ TEST(Recorder, PushedFramesWithAHoldACalibrationAndOneOutOfOrder) {
   recorder.start();
   std::vector<std::vector<std::uint8_t>> images;
   for (int k = 0; k < 5; ++k) images.push_back({std::uint8_t(k), 1, 2, 3, 4, 5, 6, std::uint8_t(255 - k)});
+  ASSERT_TRUE(push->push(mouth_frame(images[0], -5)));  // a negative timestamp: counted, not written, nothing lost
   const std::vector<Timestamp> times = {1'000'000'000, 1'033'333'333, 1'020'000'000, 1'066'666'667, 1'100'000'000};
   for (int k = 0; k < 5; ++k) {
     ASSERT_TRUE(push->push(mouth_frame(images[static_cast<std::size_t>(k)], times[static_cast<std::size_t>(k)])));
     EXPECT_FALSE(recorder.finished());  // a push source is finished only after its end of stream
     // One at a time: the third frame (stamped before the second) reaches the writer after it.
-    for (int i = 0; i < 1000 && recorder.stats().written + recorder.stats().out_of_order < std::uint64_t(k + 1); ++i) {
+    for (int i = 0; i < 1000 && recorder.stats().written + recorder.stats().out_of_order < std::uint64_t(k + 2); ++i) {
       std::this_thread::sleep_for(1ms);
     }
   }
@@ -126,9 +147,9 @@ TEST(Recorder, PushedFramesWithAHoldACalibrationAndOneOutOfOrder) {
   ASSERT_TRUE(recorder.wait(10s));
   recorder.stop();
   const RecorderStats s = recorder.stats();
-  EXPECT_EQ(s.frames_in, 5u);
+  EXPECT_EQ(s.frames_in, 6u);
   EXPECT_EQ(s.written, 4u);
-  EXPECT_EQ(s.out_of_order, 1u);
+  EXPECT_EQ(s.out_of_order, 2u);
 
   const RecordingReader rec(dir.path() / "pushed");
   EXPECT_EQ(rec.info().metadata.at("neutral_hold_end_ns"), "1250000000");  // the first frame + 250 ms
@@ -156,6 +177,7 @@ TEST(Recorder, RefusesWhatItCannotRecord) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("two mouth cameras"), std::string::npos) << e.what();
   }
+  EXPECT_FALSE(fs::exists(dir.path() / "a"));  // a refusal leaves nothing behind: the folder can be used again
   RecorderOptions options;
   HeadsetCalibration calibration;
   CameraCalibration mouth;
@@ -171,7 +193,25 @@ TEST(Recorder, RefusesWhatItCannotRecord) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("calibration's mouth camera is 400x400, the source's 4x2"), std::string::npos) << e.what();
   }
-  EXPECT_THROW(Recorder(nullptr, dir.path() / "c", {}), Error);
+  EXPECT_FALSE(fs::exists(dir.path() / "b"));
+  // A camera the writer refuses (no rate) is found once the writer exists: what it made is taken away again.
+  fs::create_directories(dir.path() / "c");
+  EXPECT_THROW(Recorder(std::make_unique<PushSource>(std::vector<SourceCamera>{{CameraRole::mouth, 4, 2, PixelFormat::gray8, 0.0}}),
+                        dir.path() / "c", {}),
+               Error);
+  EXPECT_TRUE(fs::exists(dir.path() / "c"));
+  EXPECT_TRUE(fs::is_empty(dir.path() / "c"));
+  EXPECT_THROW(Recorder(nullptr, dir.path() / "e", {}), Error);
+  Recorder lied(std::make_unique<LyingSource>(), dir.path() / "lied", {});
+  lied.start();  // the frame is refused before a byte of it is read, and the recording fails
+  try {
+    lied.stop();
+    ADD_FAILURE() << "a frame the source did not declare was recorded";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("delivered a 8x8 gray8 mouth frame, not one of its cameras"), std::string::npos)
+        << e.what();
+  }
+  EXPECT_EQ(lied.stats().dropped, 1u);
   RecordingInfo synthetic;
   synthetic.domain = "rendered";
   EXPECT_THROW(Recorder(std::make_unique<ReplaySource>(kRecording), dir.path() / "d", synthetic), Error);
@@ -193,17 +233,47 @@ TEST(Recorder, AWriterThatFailsLeavesARecordingTheReaderRefuses) {
   ASSERT_TRUE(push->push(mouth_frame(pixels, 1'033'333'333)));
   ASSERT_TRUE(push->push(mouth_frame(pixels, 1'066'666'667)));  // taken and let go: the source is not held back
   push->end_of_stream();
-  ASSERT_TRUE(recorder.wait(10s));
+  EXPECT_THROW(recorder.wait(10s), Error);  // the failure is told while recording, not only at the end
+  EXPECT_TRUE(recorder.failed());
   try {
     recorder.stop();
     ADD_FAILURE() << "stop() did not report the failed write";
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("cannot write PNG"), std::string::npos) << e.what();
   }
+  EXPECT_EQ(recorder.stats().frames_in, 3u);
   EXPECT_EQ(recorder.stats().written, 1u);
+  EXPECT_EQ(recorder.stats().dropped, 1u);  // the frame after the failure: let go, counted
   EXPECT_FALSE(fs::exists(out / "hmdtrack.yaml"));
   EXPECT_THROW(RecordingReader{out}, Error);
   recorder.stop();  // once reported, stop() has nothing more to do
+}
+
+TEST(Recorder, AReplayThatFailsIsNotARecordingAndAnAbandonedOneNeither) {
+  TempDir dir;
+  const fs::path broken = dir.path() / "broken";
+  fs::copy(kRecording, broken, fs::copy_options::recursive);
+  const RecordingReader original(broken);
+  const std::size_t cam = original.camera_for_role(CameraRole::eye_left);
+  test::write_text(original.image_path(cam, 10), "not a PNG");
+  RecorderOptions options;
+  options.lossless = true;
+  Recorder recorder(std::make_unique<ReplaySource>(broken), dir.path() / "copy", {}, options);
+  recorder.start();
+  EXPECT_THROW(recorder.wait(30s), Error);
+  EXPECT_THROW(recorder.stop(), Error);
+  EXPECT_FALSE(fs::exists(dir.path() / "copy" / "hmdtrack.yaml"));
+
+  auto source = std::make_unique<PushSource>(std::vector<SourceCamera>{{CameraRole::mouth, 4, 2, PixelFormat::gray8, 30.0}});
+  PushSource* push = source.get();
+  Recorder abandoned(std::move(source), dir.path() / "abandoned", {}, options);
+  abandoned.start();
+  const std::vector<std::uint8_t> pixels(8, 1);
+  ASSERT_TRUE(push->push(mouth_frame(pixels, 5)));
+  abandoned.abandon();
+  EXPECT_FALSE(fs::exists(dir.path() / "abandoned" / "hmdtrack.yaml"));
+  EXPECT_THROW(RecordingReader{dir.path() / "abandoned"}, Error);
+  abandoned.stop();  // nothing more to do
 }
 
 TEST(Recorder, ALiveSourceLosesFramesWhenEveryBufferWaitsAndCountsThem) {

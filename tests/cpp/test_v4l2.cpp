@@ -237,8 +237,10 @@ TEST(V4l2, RecordsACameraWithItsKernelTimestampsAndWithoutTheDriversRowPadding) 
   auto fake = std::make_shared<FakeV4l2>();
   TempDir dir;
   {
+    RecorderOptions options;
+    options.lossless = true;  // the fake camera can wait (a loaded machine, TSan), a real one would not
     Recorder recorder(std::make_unique<V4l2Source>(std::vector<V4l2Camera>{camera("/dev/video0")}, fake, 4),
-                      dir.path() / "live", {});
+                      dir.path() / "live", {}, options);
     recorder.start();
     for (int i = 0; i < 500 && recorder.stats().written < 20; ++i) std::this_thread::sleep_for(2ms);
     recorder.stop();

@@ -136,3 +136,23 @@ def test_record_says_what_it_needs(tmp_path, real_recording):
     assert not (tmp_path / "x").exists()  # nothing written where nothing was recorded
     with pytest.raises(hmdtrack.Error, match="neutral hold lasts a positive time"):
         hmdtrack.Recorder.replay(str(real_recording), str(tmp_path / "y"), neutral_hold=0.0)
+
+
+def test_a_recording_that_fails_is_left_incomplete_and_says_why(tmp_path, real_recording):
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(real_recording, broken)
+    reader = hmdtrack.RecordingReader(str(broken))
+    (broken / reader.image_path(reader.camera_for_role("mouth"), 5)).write_bytes(b"not a PNG")
+    p = hmdtrack_cli("record", "--recording", str(broken), "--out", str(tmp_path / "copy"))
+    assert p.returncode == 1 and "hmdtrack record: error:" in p.stderr, p.stderr
+    assert not (tmp_path / "copy" / "hmdtrack.yaml").exists()
+    with pytest.raises(hmdtrack.Error):
+        hmdtrack.RecordingReader(str(tmp_path / "copy"))
+    # Abandoned from Python (what the command does when an OAK's feeding fails): nothing kept, nothing raised.
+    recorder = hmdtrack.Recorder.push_source([{"role": "mouth", "width": "4", "height": "2"}], str(tmp_path / "gone"))
+    recorder.start()
+    assert recorder.push("mouth", np.zeros((2, 4), np.uint8), 10, copy=True)
+    recorder.abandon()
+    assert not recorder.failed and not (tmp_path / "gone" / "hmdtrack.yaml").exists()

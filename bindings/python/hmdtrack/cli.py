@@ -290,8 +290,12 @@ def _record(args: argparse.Namespace) -> int:
             cameras = [{"role": role, "width": str(size[0]), "height": str(size[1]), "rate_hz": str(args.oak_fps)}
                        for role in sockets]
             pipeline, queues = open_oak(sockets, size[0], size[1], args.oak_fps)
-            recorder = Recorder.push_source(cameras, str(args.out), lossless=False,
-                                            metadata={"recorded_from": "oak " + " ".join(args.oak)}, **common)
+            try:
+                recorder = Recorder.push_source(cameras, str(args.out), lossless=False,
+                                                metadata={"recorded_from": "oak " + " ".join(args.oak)}, **common)
+            except BaseException:
+                pipeline.stop()
+                raise
             feeder = OakFeeder(recorder, queues)
     except ImportError as e:
         print(f"hmdtrack record: {e}", file=sys.stderr)
@@ -303,6 +307,7 @@ def _record(args: argparse.Namespace) -> int:
     if feeder is not None:
         feeder.start()
     try:
+        # wait() raises what makes the recording fail (a full disk): it does not go on unwritten.
         while not recorder.wait(0.5):
             if args.seconds is not None and time.monotonic() - started >= args.seconds:
                 break
@@ -315,7 +320,10 @@ def _record(args: argparse.Namespace) -> int:
     finally:
         if feeder is not None:
             feeder.stop()
-        recorder.stop()
+        if feeder is not None and feeder.error is not None:
+            recorder.abandon()  # the capture went wrong: no hmdtrack.yaml, the recording is refused as incomplete
+        else:
+            recorder.stop()  # raises what made the recording fail, the recording then left incomplete
         if pipeline is not None:
             pipeline.stop()
     if feeder is not None:

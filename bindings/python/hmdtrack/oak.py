@@ -99,7 +99,9 @@ class OakFeeder:
         self._stopping = threading.Event()
         self._lock = threading.Lock()
         self._error: BaseException | None = None
-        self.frames = {role: 0 for role in self._queues}   # pushed and taken
+        # Pushed and taken by the tracker's or recorder's source (a recorder that then loses one counts it in its
+        # own stats, as a tracker's capture queue does).
+        self.frames = {role: 0 for role in self._queues}
         self.refused = {role: 0 for role in self._queues}  # pushed, not taken (counted by the tracker too)
         self._threads = [threading.Thread(target=self._feed, args=(role, q), name=f"oak-{role}", daemon=True)
                          for role, q in self._queues.items()]
@@ -116,6 +118,11 @@ class OakFeeder:
         for t in self._threads:
             if t.is_alive() and t is not threading.current_thread():
                 t.join()
+
+    @property
+    def error(self) -> BaseException | None:
+        """What stopped the feeding, if something did (join() raises it)."""
+        return self._error
 
     def join(self, timeout: float | None = None) -> bool:
         """Waits until every queue has closed or the feeding stopped; True once all threads are done. Raises

@@ -857,7 +857,8 @@ NB_MODULE(_core, m) {
               r.stop();
             }
             drop_lent_arrays();
-          }, "Stops the source, writes what was taken and closes the recording (hmdtrack.yaml last).")
+          }, "Stops the source, writes what was taken and closes the recording (hmdtrack.yaml last); raises what made "
+             "it fail, the recording then left without hmdtrack.yaml.")
       .def("wait", [](const Recorder& r, double timeout_s) {
             // In short slices with the GIL released, so that Ctrl-C ends the wait.
             const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
@@ -872,8 +873,18 @@ NB_MODULE(_core, m) {
               if (PyErr_CheckSignals() != 0) throw nb::python_error();
               if (std::chrono::steady_clock::now() >= deadline) return false;
             }
-          }, "timeout"_a = 1.0, "True once the source has finished and every frame is written (False after timeout).")
-      .def_prop_ro("finished", &Recorder::finished)
+          }, "timeout"_a = 1.0, "True once the source has finished and every frame is written (False after timeout); "
+             "raises what made the recording fail.")
+      .def("abandon", [](Recorder& r) {
+            {
+              nb::gil_scoped_release release;
+              r.abandon();
+            }
+            drop_lent_arrays();
+          }, "Stops and keeps nothing: no hmdtrack.yaml, so the reader refuses the folder as incomplete.")
+      .def_prop_ro("finished", &Recorder::finished,
+                   "True once the source has finished and every frame is written; raises what made the recording fail")
+      .def_prop_ro("failed", &Recorder::failed, "whether the recording has failed (finished, wait and stop raise why)")
       .def_prop_ro("path", &Recorder::path)
       .def_prop_ro("stats", [](const Recorder& r) {
         const RecorderStats s = r.stats();

@@ -43,7 +43,8 @@ struct Recorder::Impl {
   fs::path out;
   RecorderOptions options;
   std::vector<SourceCamera> cams;
-  RecordingWriter writer;
+  std::optional<RecordingWriter> writer;  // made once everything that can be refused has been checked
+  bool made_out = false;                  // the folder did not exist before: removed again if construction fails
   FramePool pool;
   std::vector<std::unique_ptr<Camera>> cameras;  // in cams' order
   std::array<int, kRoles> by_role{-1, -1, -1};
@@ -55,33 +56,58 @@ struct Recorder::Impl {
   mutable std::condition_variable flight_changed;
   std::size_t in_flight = 0;
 
-  std::mutex error_mutex;
+  mutable std::mutex error_mutex;
   std::exception_ptr error;
+  std::atomic<bool> failed{false};
   bool started = false;
   bool stopped = false;
 
   Impl(std::unique_ptr<FrameSource> s, const fs::path& o, RecordingInfo info, RecorderOptions opt)
       : source(std::move(s)), out(o), options(std::move(opt)), cams(source->cameras()),
-        writer(o, with_provenance(std::move(info))), pool(std::max<std::size_t>(options.buffers, 1), largest(cams)) {
+        pool(std::max<std::size_t>(options.buffers, 1), largest(cams)) {
+    // Everything that can be refused is checked before the writer makes a folder.
+    std::vector<CameraInfo> described;
     for (const auto& c : cams) {
       if (c.role == CameraRole::rig) throw Error("Recorder: records headset cameras; the source has a rig camera");
       if (by_role[static_cast<std::size_t>(c.role)] >= 0) {
         throw Error("Recorder: the source has two " + std::string(to_string(c.role)) + " cameras");
       }
-      CameraInfo described;
-      described.role = c.role;
-      described.width = c.width;
-      described.height = c.height;
-      described.format = c.format == PixelFormat::yuyv ? PixelFormat::gray8 : c.format;  // the Y plane is recorded
-      described.rate_hz = c.rate_hz;
-      if (options.calibration) calibrate(described, *options.calibration);
-      auto cam = std::make_unique<Camera>();
-      cam->index = writer.add_camera(described);
-      cam->queue = std::make_unique<BoundedQueue<FrameRef>>(pool_size(), DropPolicy::block);
-      by_role[static_cast<std::size_t>(c.role)] = static_cast<int>(cameras.size());
-      cameras.push_back(std::move(cam));
+      by_role[static_cast<std::size_t>(c.role)] = static_cast<int>(described.size());
+      CameraInfo d;
+      d.role = c.role;
+      d.width = c.width;
+      d.height = c.height;
+      d.format = c.format == PixelFormat::yuyv ? PixelFormat::gray8 : c.format;  // the Y plane is recorded
+      d.rate_hz = c.rate_hz;
+      if (options.calibration) calibrate(d, *options.calibration);
+      described.push_back(d);
     }
-    if (cameras.empty()) throw Error("Recorder: the source has no cameras");
+    if (described.empty()) throw Error("Recorder: the source has no cameras");
+    made_out = !fs::exists(out);
+    writer.emplace(out, with_provenance(std::move(info)));  // refuses a folder that holds a recording
+    try {
+      for (const auto& d : described) {
+        auto cam = std::make_unique<Camera>();
+        cam->index = writer->add_camera(d);
+        cam->queue = std::make_unique<BoundedQueue<FrameRef>>(pool_size(), DropPolicy::block);
+        cameras.push_back(std::move(cam));
+      }
+    } catch (...) {
+      discard();
+      throw;
+    }
+  }
+
+  /// Gives up a recording that never began: abandoned, and what the writer made removed, so that the same
+  /// folder can be recorded into once the cause is mended.
+  void discard() {
+    writer->abandon();
+    std::error_code ec;
+    if (made_out) {
+      fs::remove_all(out, ec);
+    } else {
+      fs::remove_all(out / "mav0", ec);  // the writer refuses a folder with mav0/: it made this one
+    }
   }
 
   std::size_t pool_size() const { return std::max<std::size_t>(options.buffers, 1); }
@@ -108,14 +134,34 @@ struct Recorder::Impl {
   void fail(std::exception_ptr e) {
     std::lock_guard<std::mutex> lock(error_mutex);
     if (!error) error = std::move(e);
+    failed.store(true);
+  }
+
+  void rethrow_failure() const {
+    if (!failed.load()) return;
+    std::lock_guard<std::mutex> lock(error_mutex);
+    std::rethrow_exception(error);
   }
 
   // On the source's thread.
   void take(FrameRef frame) {
     frames_in.fetch_add(1);
+    if (failed.load()) {  // nothing more is written: let it go at once, counted
+      dropped.fetch_add(1);
+      return;
+    }
     const auto r = static_cast<std::size_t>(frame->role);
     const int k = r < kRoles ? by_role[r] : -1;
-    if (k < 0) return;  // not one of the source's cameras: no source delivers such a frame
+    const SourceCamera* declared = k >= 0 ? &cams[static_cast<std::size_t>(k)] : nullptr;
+    if (declared == nullptr || frame->width != declared->width || frame->height != declared->height ||
+        frame->format != declared->format) {
+      // A source that breaks its own declaration (an integrator's FrameSource): nothing is read from the frame.
+      fail(std::make_exception_ptr(Error("Recorder: the source delivered a " + std::to_string(frame->width) + "x" +
+                                         std::to_string(frame->height) + " " + std::string(to_string(frame->format)) +
+                                         " " + std::string(to_string(frame->role)) + " frame, not one of its cameras")));
+      dropped.fetch_add(1);
+      return;
+    }
     {
       std::unique_lock<std::mutex> lock(flight_mutex);
       if (options.lossless) {
@@ -149,9 +195,6 @@ struct Recorder::Impl {
     }
     h.stride = row;
     if (frame->format == PixelFormat::yuyv) h.format = PixelFormat::gray8;
-    Timestamp seen = first.load();
-    while (frame->device_ns < seen && !first.compare_exchange_weak(seen, frame->device_ns)) {
-    }
     frame = FrameRef();  // the source's buffer goes back before the frame waits to be written
     if (!cameras[static_cast<std::size_t>(k)]->queue->push(std::move(copy))) done_with_one();  // closed: stopping
   }
@@ -167,7 +210,7 @@ struct Recorder::Impl {
   // One per camera: its frames in order, each as a PNG and a row of its data.csv.
   void write(Camera& cam, const char* name) {
     detail::name_this_thread(name);
-    bool failed = false;
+    bool broken = false;  // this camera's writer failed
     while (true) {
       std::optional<FrameRef> f = cam.queue->pop(std::chrono::milliseconds(100));
       if (!f) {
@@ -175,16 +218,21 @@ struct Recorder::Impl {
         continue;
       }
       const Frame& frame = **f;
-      if (!failed && cam.last && frame.device_ns <= *cam.last) {
+      if (broken || failed.load()) {
+        dropped.fetch_add(1);  // taken and let go, so that the source is never held back; counted
+      } else if (frame.device_ns < 0 || (cam.last && frame.device_ns <= *cam.last)) {
         out_of_order.fetch_add(1);
-      } else if (!failed) {
+      } else {
         try {
-          writer.write_frame(cam.index, frame.device_ns, {frame.data, frame.width, frame.height, frame.stride, frame.format});
+          writer->write_frame(cam.index, frame.device_ns, {frame.data, frame.width, frame.height, frame.stride, frame.format});
           cam.last = frame.device_ns;
           cam.written.fetch_add(1);
+          Timestamp seen = first.load();  // the first frame recorded, of any camera: where a neutral hold starts
+          while (frame.device_ns < seen && !first.compare_exchange_weak(seen, frame.device_ns)) {
+          }
         } catch (...) {
           fail(std::current_exception());
-          failed = true;  // the rest is taken and let go, so that the source is never held back
+          broken = true;
         }
       }
       f.reset();  // the buffer back to the pool before it is counted free
@@ -209,16 +257,29 @@ Recorder::~Recorder() {
 void Recorder::start() {
   Impl& d = *impl_;
   if (d.started) throw Error("Recorder::start: already started");
+  if (d.stopped) throw Error("Recorder::start: already stopped");
   d.started = true;
   static const char* const kNames[kRoles] = {"hmd-rec-mouth", "hmd-rec-eye-l", "hmd-rec-eye-r"};
   for (std::size_t k = 0; k < d.cameras.size(); ++k) {
     Impl::Camera& cam = *d.cameras[k];
     cam.thread = std::thread([&d, &cam, name = kNames[static_cast<std::size_t>(d.cams[k].role)]] { d.write(cam, name); });
   }
-  d.source->start([&d](FrameRef f) { d.take(std::move(f)); });
+  try {
+    d.source->start([&d](FrameRef f) { d.take(std::move(f)); });
+  } catch (...) {  // the cameras did not start: nothing was recorded, and the folder is left as it was
+    d.stopped = true;
+    for (auto& cam : d.cameras) cam->queue->close();
+    for (auto& cam : d.cameras) cam->thread.join();
+    d.discard();
+    throw;
+  }
 }
 
-void Recorder::stop() {
+void Recorder::stop() { finish(/*keep=*/true); }
+
+void Recorder::abandon() { finish(/*keep=*/false); }
+
+void Recorder::finish(bool keep) {
   Impl& d = *impl_;
   if (d.stopped) return;
   {
@@ -226,30 +287,41 @@ void Recorder::stop() {
     d.stopped = true;  // a lossless sink waiting for room gives up (its frame is counted as dropped)
   }
   d.flight_changed.notify_all();
-  if (d.started) d.source->stop();
+  if (d.started) {
+    d.source->stop();
+    try {
+      d.source->finished();  // a replay that failed says so here
+    } catch (...) {
+      d.fail(std::current_exception());
+    }
+  }
   for (auto& cam : d.cameras) cam->queue->close();
   for (auto& cam : d.cameras) {
     if (cam->thread.joinable()) cam->thread.join();
   }
-  if (d.error) {
-    d.writer.abandon();  // no hmdtrack.yaml: the recording is incomplete, and refused
-    std::rethrow_exception(d.error);
+  if (!keep || d.failed.load()) {
+    d.writer->abandon();  // no hmdtrack.yaml: the recording is incomplete, and refused
+    if (keep) d.rethrow_failure();
+    return;
   }
   const Timestamp first = d.first.load();
   if (d.options.neutral_hold && first != std::numeric_limits<Timestamp>::max()) {
-    d.writer.set_metadata("neutral_hold_end_ns", std::to_string(first + d.options.neutral_hold->count()));
+    d.writer->set_metadata("neutral_hold_end_ns", std::to_string(first + d.options.neutral_hold->count()));
   } else if (!d.options.neutral_hold) {
-    if (const auto end = d.source->neutral_hold_end()) d.writer.set_metadata("neutral_hold_end_ns", std::to_string(*end));
+    if (const auto end = d.source->neutral_hold_end()) d.writer->set_metadata("neutral_hold_end_ns", std::to_string(*end));
   }
-  d.writer.close();
+  d.writer->close();
 }
 
 bool Recorder::finished() const {
   const Impl& d = *impl_;
+  d.rethrow_failure();
   if (!d.source->finished()) return false;
   std::lock_guard<std::mutex> lock(d.flight_mutex);
   return d.in_flight == 0;
 }
+
+bool Recorder::failed() const { return impl_->failed.load(); }
 
 bool Recorder::wait(std::chrono::nanoseconds timeout) const {
   const Impl& d = *impl_;
