@@ -32,12 +32,13 @@ bool same_pixels(const Image& a, const Image& b) {
   return std::equal(a.data(), a.data() + n, b.data());
 }
 
-Frame mouth_frame(const std::vector<std::uint8_t>& pixels, Timestamp t) {
+/// A gray8 mouth frame over `pixels` (4x2 unless said), captured at `t`.
+Frame mouth_frame(const std::vector<std::uint8_t>& pixels, Timestamp t, int width = 4, int height = 2) {
   Frame f;
   f.role = CameraRole::mouth;
-  f.width = 4;
-  f.height = 2;
-  f.stride = 4;
+  f.width = width;
+  f.height = height;
+  f.stride = width;
   f.data = pixels.data();
   f.device_ns = t;
   return f;
@@ -288,16 +289,7 @@ TEST(Recorder, ALiveSourceLosesFramesWhenEveryBufferWaitsAndCountsThem) {
   recorder.start();
   std::vector<std::uint8_t> pixels(640 * 480);
   for (std::size_t i = 0; i < pixels.size(); ++i) pixels[i] = static_cast<std::uint8_t>((i * 2654435761u) >> 13);
-  Frame f;
-  f.role = CameraRole::mouth;
-  f.width = 640;
-  f.height = 480;
-  f.stride = 640;
-  f.data = pixels.data();
-  for (int k = 0; k < 40; ++k) {
-    f.device_ns = 1'000'000'000 + k * 1'000'000;
-    ASSERT_TRUE(push->push(f));
-  }
+  for (int k = 0; k < 40; ++k) ASSERT_TRUE(push->push(mouth_frame(pixels, 1'000'000'000 + k * 1'000'000, 640, 480)));
   push->end_of_stream();
   ASSERT_TRUE(recorder.wait(30s));
   recorder.stop();

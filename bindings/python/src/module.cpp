@@ -210,6 +210,34 @@ void drop_lent_arrays() {  // with the GIL held
 
 }  // namespace
 
+// Runs `f` (a stop) with the GIL released, then lets go of the arrays the pipeline returned meanwhile.
+template <typename F>
+static void without_gil_then_drop_lent(F&& f) {
+  {
+    nb::gil_scoped_release release;
+    f();
+  }
+  drop_lent_arrays();
+}
+
+// Waits until `done()` (called with the GIL released, for at most `slice` each time) or `timeout_s` seconds, in
+// slices so that Ctrl-C (a pending signal) ends the wait; lent arrays returned meanwhile are let go. True when done.
+template <typename Done>
+static bool wait_in_slices(double timeout_s, Done&& done) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  while (true) {
+    bool ok;
+    {
+      nb::gil_scoped_release release;
+      ok = done();
+    }
+    drop_lent_arrays();
+    if (ok) return true;
+    if (PyErr_CheckSignals() != 0) throw nb::python_error();
+    if (std::chrono::steady_clock::now() >= deadline) return false;
+  }
+}
+
 // The push source of a tracker or recorder made by push_source(), for `what` (the method's name).
 static PushSource& pushed_source(FrameSource& source, const char* what) {
   auto* push = dynamic_cast<PushSource*>(&source);
@@ -725,13 +753,7 @@ NB_MODULE(_core, m) {
           "pushed has gone through `finished` is True and next() returns None after the last result "
           "(on_result's dispatcher's join() returns).")
       .def("start", &LiveTracker::start, nb::call_guard<nb::gil_scoped_release>())
-      .def("stop", [](LiveTracker& t) {
-            {
-              nb::gil_scoped_release release;
-              t.stop();
-            }
-            drop_lent_arrays();
-          })
+      .def("stop", [](LiveTracker& t) { without_gil_then_drop_lent([&] { t.stop(); }); })
       .def_prop_ro("finished", &LiveTracker::finished)
       .def("reset_session", &LiveTracker::reset_session,
            "Start a new session of a session-normalized encoder with the next headset frame (a new wearer).")
@@ -755,20 +777,14 @@ NB_MODULE(_core, m) {
           }, "the CPU start() pinned the inference thread to, or None (inference_cpu=None: the last CPU "
              "when ONNX Runtime runs on one thread and another is left; -1: none; N: CPU N)")
       .def("next", [](LiveTracker& t, double timeout_s) -> std::optional<LiveResult> {
-            // Wait in short slices with the GIL released, so that Ctrl-C (a pending signal) ends the wait.
             auto result = std::make_unique<LiveResult>();
-            const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
-            while (true) {
-              bool got;
-              {
-                nb::gil_scoped_release release;
-                got = t.next(*result, std::chrono::milliseconds(50));
-              }
-              drop_lent_arrays();
-              if (got) return *result;
-              if (PyErr_CheckSignals() != 0) throw nb::python_error();
-              if (t.finished() || std::chrono::steady_clock::now() >= deadline) return std::nullopt;
-            }
+            bool got = false;
+            wait_in_slices(timeout_s, [&] {
+              got = t.next(*result, std::chrono::milliseconds(50));
+              return got || t.finished();
+            });
+            if (got) return *result;
+            return std::nullopt;
           }, "timeout"_a = 1.0, "The next result in order, or None after `timeout` seconds or at the end.")
       .def("latest", [](const LiveTracker& t) -> std::optional<LiveResult> {
             LiveResult r;
@@ -851,37 +867,15 @@ NB_MODULE(_core, m) {
       .def("end_of_stream", [](Recorder& r) { pushed_source(r.source(), "Recorder.end_of_stream").end_of_stream(); },
            "No more frames will be pushed: finished becomes True once every frame is written.")
       .def("start", &Recorder::start, nb::call_guard<nb::gil_scoped_release>())
-      .def("stop", [](Recorder& r) {
-            {
-              nb::gil_scoped_release release;
-              r.stop();
-            }
-            drop_lent_arrays();
-          }, "Stops the source, writes what was taken and closes the recording (hmdtrack.yaml last); raises what made "
+      .def("stop", [](Recorder& r) { without_gil_then_drop_lent([&] { r.stop(); }); },
+           "Stops the source, writes what was taken and closes the recording (hmdtrack.yaml last); raises what made "
              "it fail, the recording then left without hmdtrack.yaml.")
       .def("wait", [](const Recorder& r, double timeout_s) {
-            // In short slices with the GIL released, so that Ctrl-C ends the wait.
-            const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
-            while (true) {
-              bool done;
-              {
-                nb::gil_scoped_release release;
-                done = r.wait(std::chrono::milliseconds(50));
-              }
-              drop_lent_arrays();
-              if (done) return true;
-              if (PyErr_CheckSignals() != 0) throw nb::python_error();
-              if (std::chrono::steady_clock::now() >= deadline) return false;
-            }
+            return wait_in_slices(timeout_s, [&] { return r.wait(std::chrono::milliseconds(50)); });
           }, "timeout"_a = 1.0, "True once the source has finished and every frame is written (False after timeout); "
              "raises what made the recording fail.")
-      .def("abandon", [](Recorder& r) {
-            {
-              nb::gil_scoped_release release;
-              r.abandon();
-            }
-            drop_lent_arrays();
-          }, "Stops and keeps nothing: no hmdtrack.yaml, so the reader refuses the folder as incomplete.")
+      .def("abandon", [](Recorder& r) { without_gil_then_drop_lent([&] { r.abandon(); }); },
+           "Stops and keeps nothing: no hmdtrack.yaml, so the reader refuses the folder as incomplete.")
       .def_prop_ro("finished", &Recorder::finished,
                    "True once the source has finished and every frame is written; raises what made the recording fail")
       .def_prop_ro("failed", &Recorder::failed, "whether the recording has failed (finished, wait and stop raise why)")
