@@ -12,6 +12,7 @@
 #include <chrono>
 #include <cstring>
 #include <deque>
+#include <filesystem>
 #include <map>
 #include <mutex>
 #include <thread>
@@ -34,6 +35,10 @@ class FakeV4l2 : public V4l2Device {
   std::map<std::uint32_t, std::int32_t> controls;
   std::uint32_t rate_denominator = 0;
   int streamons = 0, streamoffs = 0;
+  // From this frame on every dequeue fails with dequeue_errno (an unplugged camera: ENODEV).
+  std::uint32_t fail_from_frame = UINT32_MAX;
+  int dequeue_errno = ENODEV;
+  int dequeues_failed = 0;
 
   int open(const std::string& path) override {
     if (path == "/dev/busy") return errno = EBUSY, -1;
@@ -51,7 +56,7 @@ class FakeV4l2 : public V4l2Device {
   int poll(int, int) override {
     std::this_thread::sleep_for(1ms);
     std::lock_guard<std::mutex> lock(mutex_);
-    return queued_.empty() ? 0 : 1;
+    return queued_.empty() && frame_ < fail_from_frame ? 0 : 1;  // a failed device polls ready (POLLERR)
   }
   int ioctl(int, unsigned long request, void* arg) override {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -94,6 +99,7 @@ class FakeV4l2 : public V4l2Device {
         queued_.push_back(static_cast<v4l2_buffer*>(arg)->index);
         return 0;
       case VIDIOC_DQBUF: {
+        if (frame_ >= fail_from_frame) return ++dequeues_failed, errno = dequeue_errno, -1;
         if (queued_.empty()) return errno = EAGAIN, -1;
         auto* b = static_cast<v4l2_buffer*>(arg);
         b->index = queued_.front();
@@ -259,6 +265,60 @@ TEST(V4l2, RecordsACameraWithItsKernelTimestampsAndWithoutTheDriversRowPadding) 
     ASSERT_EQ(im.width(), 64);
     EXPECT_EQ(std::count(im.data(), im.data() + 64 * 48, static_cast<std::uint8_t>(i & 0xff)), 64 * 48) << i;
   }
+}
+
+TEST(V4l2, ACameraThatStopsDeliveringEndsTheSourceWithItsReason) {
+  for (const int err : {ENODEV, EIO}) {  // unplugged; a driver that marked its queue failed (EIO every time)
+    auto fake = std::make_shared<FakeV4l2>();
+    fake->fail_from_frame = 10;
+    fake->dequeue_errno = err;
+    std::atomic<int> frames{0};
+    V4l2Source source({camera("/dev/video0")}, fake, 4);
+    source.start([&](FrameRef) { ++frames; });
+    bool ended = false;
+    std::string why;
+    for (int i = 0; i < 2000 && !ended; ++i) {
+      try {
+        EXPECT_FALSE(source.finished());
+        std::this_thread::sleep_for(1ms);
+      } catch (const Error& e) {
+        ended = true;
+        why = e.what();
+      }
+    }
+    ASSERT_TRUE(ended) << "the failed camera was never reported";
+    EXPECT_EQ(frames.load(), 10);
+    EXPECT_NE(why.find("/dev/video0: capture stopped: cannot dequeue a frame"), std::string::npos) << why;
+    EXPECT_NE(why.find(std::strerror(err)), std::string::npos) << why;
+    if (err == ENODEV) {
+      EXPECT_NE(why.find("the camera is gone"), std::string::npos) << why;
+      EXPECT_EQ(fake->dequeues_failed, 1);  // not retried
+    } else {
+      EXPECT_NE(why.find("100 times in a row"), std::string::npos) << why;
+      EXPECT_EQ(fake->dequeues_failed, 100);  // retried, then given up: the thread no longer spins
+    }
+    EXPECT_THROW(source.finished(), Error);  // and keeps saying so
+    source.stop();
+  }
+}
+
+TEST(V4l2, ARecordingOfAnUnpluggedCameraFailsWithTheCamerasError) {
+  auto fake = std::make_shared<FakeV4l2>();
+  fake->fail_from_frame = 5;
+  TempDir dir;
+  RecorderOptions options;
+  options.lossless = true;
+  Recorder recorder(std::make_unique<V4l2Source>(std::vector<V4l2Camera>{camera("/dev/video0")}, fake, 4),
+                    dir.path() / "live", {}, options);
+  recorder.start();
+  try {
+    recorder.wait(std::chrono::seconds(10));
+    FAIL() << "the recording went on without its camera";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("/dev/video0: capture stopped"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(recorder.stop(), Error);  // abandoned: no hmdtrack.yaml claims a complete recording
+  EXPECT_FALSE(std::filesystem::exists(dir.path() / "live" / "hmdtrack.yaml"));
 }
 
 TEST(V4l2, ListsCaptureDevicesAndWhatTheyOffer) {

@@ -75,7 +75,10 @@ class V4l2Source : public FrameSource {
   std::vector<SourceCamera> cameras() const override;
   void start(FrameSink sink) override;
   void stop() override;
-  bool finished() const override { return false; }
+  /// False while the cameras deliver; throws Error naming the device and the system's reason once a
+  /// camera's capture has stopped by itself (unplugged: ENODEV; the driver failing), so a LiveTracker
+  /// or Recorder on it ends with that error instead of waiting for frames that will not come.
+  bool finished() const override;
   SourceStats stats() const override;
 
   struct Stream;  ///< internal: one opened camera

@@ -12,6 +12,7 @@
 #include <cerrno>
 #include <cmath>
 #include <cstring>
+#include <exception>
 #include <thread>
 
 #include "hmdtrack/error.hpp"
@@ -121,6 +122,10 @@ struct V4l2Source::Stream {
   std::thread thread;
   std::atomic<bool> streaming{false};
   std::atomic<std::uint64_t> delivered{0};
+  /// Why the capture thread ended before stop() (the camera unplugged, its driver failing): set once,
+  /// before `failed`, and read only after it.
+  std::exception_ptr failure;
+  std::atomic<bool> failed{false};
 
   void fail(const std::string& what, int err) const {
     throw Error(camera.device + ": " + what + " (" + why(err) + ")");
@@ -208,14 +213,45 @@ struct V4l2Source::Stream {
     if (buf->stream->streaming.load()) buf->stream->queue(buf->index);
   }
 
+  /// The capture thread: frames until stop(), or until the camera fails (recorded for finished()).
   void run(const FrameSink& sink) {
+    try {
+      capture(sink);
+    } catch (...) {
+      failure = std::current_exception();
+      failed.store(true);
+    }
+  }
+
+  // A dequeue that fails this many times in a row with errors that are transient one at a time (EAGAIN after
+  // poll said ready; EIO, "temporary problems like signal loss" by the V4L2 API's VIDIOC_DQBUF page, but also
+  // what videobuf2 answers at once, poll included, for a queue its driver marked failed) is a camera that no
+  // longer delivers: it ends the capture instead of spinning on the error.
+  static constexpr int kTransientErrorsInARow = 100;
+
+  void capture(const FrameSink& sink) {
+    int errors_in_a_row = 0;
     while (streaming.load()) {
       const int ready = dev->poll(fd, 50);
+      if (ready < 0 && errno != EINTR) fail("capture stopped: poll failed", errno);
       if (ready <= 0) continue;  // timeout (or EINTR): look at the stop flag again
       v4l2_buffer b{};
       b.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
       b.memory = V4L2_MEMORY_MMAP;
-      if (xioctl(VIDIOC_DQBUF, &b) < 0) continue;  // EAGAIN: not ready after all
+      if (xioctl(VIDIOC_DQBUF, &b) < 0) {
+        const int err = errno;
+        if (!streaming.load()) break;  // stop() raced the dequeue
+        // ENODEV: the camera was unplugged; EPIPE, EINVAL and the rest: the driver stopped streaming.
+        const bool transient = err == EAGAIN || err == EINTR || err == EIO;
+        if (!transient || ++errors_in_a_row >= kTransientErrorsInARow) {
+          fail(std::string("capture stopped: cannot dequeue a frame") +
+                   (err == ENODEV ? ", the camera is gone (unplugged?)" : "") +
+                   (transient ? " (" + std::to_string(errors_in_a_row) + " times in a row)" : ""),
+               err);
+        }
+        continue;
+      }
+      errors_in_a_row = 0;
       if (b.index >= buffers.size()) continue;
       Frame f;
       f.host_ns = monotonic_now();
@@ -295,6 +331,14 @@ void V4l2Source::stop() {
       s->xioctl(VIDIOC_STREAMOFF, &type);
     }
   }
+}
+
+bool V4l2Source::finished() const {
+  // A live camera never runs out; one that failed ends the source, and says why.
+  for (const auto& s : streams_) {
+    if (s->failed.load()) std::rethrow_exception(s->failure);
+  }
+  return false;
 }
 
 SourceStats V4l2Source::stats() const {
