@@ -24,6 +24,9 @@ if(HMDTRACK_SANITIZE)
   add_link_options(-fsanitize=${_san})
 endif()
 
+# Typed PATH: a relative -DONNXRUNTIME_ROOT=... is resolved against the directory cmake was run from and kept
+# absolute in the cache, so that a later re-run of cmake (from the build folder) finds the same one.
+set(ONNXRUNTIME_ROOT "" CACHE PATH "an ONNX Runtime with include/ and lib/ (empty: the environment's ONNXRUNTIME_ROOT, else a system install)")
 find_package(OnnxRuntime REQUIRED)
 find_package(OpenCVCore REQUIRED)
 find_package(yaml-cpp REQUIRED)

@@ -3,7 +3,8 @@
 #
 # Looked for, in this order:
 #   1. ONNXRUNTIME_ROOT (CMake variable or environment variable): an integrator's own ONNX Runtime,
-#      a folder with include/ (onnxruntime_c_api.h, possibly under include/onnxruntime/) and lib/.
+#      a folder with include/ (onnxruntime_c_api.h, possibly under include/onnxruntime/) and lib/;
+#      a relative one is relative to the directory cmake runs in.
 #   2. A system install (e.g. Debian 13's libonnxruntime-dev: /usr/include/onnxruntime).
 # The project's own recipe (scripts/fetch-onnxruntime.sh) assembles such a root in .deps/onnxruntime
 # and the Makefile passes it as ONNXRUNTIME_ROOT.
@@ -13,6 +14,13 @@
 
 if(NOT ONNXRUNTIME_ROOT AND DEFINED ENV{ONNXRUNTIME_ROOT})
   set(ONNXRUNTIME_ROOT "$ENV{ONNXRUNTIME_ROOT}")
+endif()
+# A relative root is read from the directory cmake runs in, where the integrator typed it (as CMake reads a
+# relative -D<var>:PATH), not from the source tree of the project that looks for ONNX Runtime.
+if(ONNXRUNTIME_ROOT AND NOT IS_ABSOLUTE "${ONNXRUNTIME_ROOT}")
+  execute_process(COMMAND pwd OUTPUT_VARIABLE _ort_cwd OUTPUT_STRIP_TRAILING_WHITESPACE)
+  get_filename_component(ONNXRUNTIME_ROOT "${ONNXRUNTIME_ROOT}" ABSOLUTE BASE_DIR "${_ort_cwd}")
+  unset(_ort_cwd)
 endif()
 
 if(ONNXRUNTIME_ROOT)

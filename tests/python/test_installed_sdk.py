@@ -145,3 +145,38 @@ def test_an_integrators_own_onnxruntime_root_is_the_one_the_package_looks_in(ins
                        f"-DCMAKE_PREFIX_PATH={installed / 'prefix'}", env=integrator_env(ONNXRUNTIME_ROOT=str(empty)))
     assert configured.returncode != 0
     assert "Set ONNXRUNTIME_ROOT to a folder with include/ and lib/" in configured.stdout + configured.stderr
+
+
+def onnxruntime_found(configured: subprocess.CompletedProcess) -> str:
+    """The library FindOnnxRuntime.cmake reports, from a configure's output."""
+    assert configured.returncode == 0, configured.stdout + configured.stderr
+    lines = [line for line in configured.stdout.splitlines() if line.startswith("-- ONNX Runtime: ")]
+    assert lines, configured.stdout
+    return os.path.realpath(lines[0].split()[3])
+
+
+def test_a_relative_onnxruntime_root_is_read_from_where_cmake_runs(installed, tmp_path):
+    # The Makefile's ONNX Runtime, named relative to a folder that is neither source tree: the SDK's own build
+    # (a -D on the command line, kept absolute for the re-runs from the build folder) and an integrator's
+    # project built against the installed package (the environment variable) both find it there.
+    ort = REPO / ".deps" / "onnxruntime"
+    if not (ort / "include").is_dir():
+        pytest.skip("no .deps/onnxruntime (an ONNX Runtime from elsewhere): nothing to name relatively")
+    cwd = tmp_path / "here"
+    cwd.mkdir()
+    (cwd / "ort").symlink_to(ort)  # "ort" from here; from either source tree, nothing
+    relative = "ort"
+    expected = os.path.realpath(ort / "lib" / "libonnxruntime.so")
+
+    def run_cmake(*args, env=None):
+        return subprocess.run(["cmake", *args], capture_output=True, text=True, env=env, cwd=cwd, timeout=300)
+
+    own = run_cmake("-S", str(REPO), "-B", str(tmp_path / "sdk"), "-G", "Ninja", f"-DONNXRUNTIME_ROOT={relative}",
+                    env=integrator_env())
+    assert onnxruntime_found(own) == expected
+    again = subprocess.run(["cmake", "."], capture_output=True, text=True, env=integrator_env(),
+                           cwd=tmp_path / "sdk", timeout=300)
+    assert onnxruntime_found(again) == expected
+    theirs = run_cmake("-S", str(REPO / "samples" / "cpp"), "-B", str(tmp_path / "b"), "-G", "Ninja",
+                       f"-DCMAKE_PREFIX_PATH={installed / 'prefix'}", env=integrator_env(ONNXRUNTIME_ROOT=relative))
+    assert onnxruntime_found(theirs) == expected
