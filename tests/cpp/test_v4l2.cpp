@@ -71,7 +71,8 @@ class FakeV4l2 : public V4l2Device {
       case VIDIOC_S_FMT: {
         auto* f = static_cast<v4l2_format*>(arg);
         f->fmt.pix.pixelformat = offered_format;
-        f->fmt.pix.bytesperline = f->fmt.pix.width + 8;  // padded rows
+        const std::uint32_t bytes_per_pixel = offered_format == V4L2_PIX_FMT_YUYV ? 2 : 1;
+        f->fmt.pix.bytesperline = f->fmt.pix.width * bytes_per_pixel + 8;  // padded rows
         width_ = f->fmt.pix.width;
         height_ = f->fmt.pix.height;
         stride_ = f->fmt.pix.bytesperline;
@@ -106,6 +107,9 @@ class FakeV4l2 : public V4l2Device {
         queued_.pop_front();
         auto& mem = memory_[static_cast<off_t>(b->index) * 4096 * 16];
         std::memset(mem.data(), static_cast<int>(frame_ & 0xff), mem.size());
+        if (offered_format == V4L2_PIX_FMT_YUYV) {  // Y = the frame number, U and V another value
+          for (std::size_t i = 1; i < mem.size(); i += 2) mem[i] = static_cast<std::uint8_t>(~frame_ & 0xff);
+        }
         b->sequence = frame_;
         b->bytesused = stride_ * height_;
         b->flags = V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC;
@@ -263,6 +267,36 @@ TEST(V4l2, RecordsACameraWithItsKernelTimestampsAndWithoutTheDriversRowPadding) 
     EXPECT_EQ(rec.frames(0)[i].timestamp, 5'000'000'000LL + static_cast<Timestamp>(i) * 11'111'000);
     rec.read_image(0, i, im);
     ASSERT_EQ(im.width(), 64);
+    EXPECT_EQ(std::count(im.data(), im.data() + 64 * 48, static_cast<std::uint8_t>(i & 0xff)), 64 * 48) << i;
+  }
+}
+
+TEST(V4l2, RecordsTheYPlaneOfAYuyvCamera) {
+  auto fake = std::make_shared<FakeV4l2>();
+  fake->offered_format = V4L2_PIX_FMT_YUYV;
+  V4l2Camera yuyv = camera("/dev/video0");
+  yuyv.format = PixelFormat::yuyv;
+  TempDir dir;
+  {
+    RecorderOptions options;
+    options.lossless = true;
+    Recorder recorder(std::make_unique<V4l2Source>(std::vector<V4l2Camera>{yuyv}, fake, 4), dir.path() / "live",
+                      {}, options);
+    recorder.start();
+    for (int i = 0; i < 500 && recorder.stats().written < 10; ++i) std::this_thread::sleep_for(2ms);
+    recorder.stop();
+  }
+  const RecordingReader rec(dir.path() / "live");
+  ASSERT_EQ(rec.cameras().size(), 1u);
+  EXPECT_EQ(rec.cameras()[0].format, PixelFormat::gray8);  // the luma, one byte a pixel
+  EXPECT_EQ(rec.cameras()[0].width, 64);
+  ASSERT_GE(rec.frames(0).size(), 10u);
+  Image im;
+  for (std::size_t i = 0; i < rec.frames(0).size(); ++i) {
+    rec.read_image(0, i, im);
+    ASSERT_EQ(im.width(), 64);
+    ASSERT_EQ(im.height(), 48);
+    // Every pixel the frame's Y (its number), none of its U or V (the complement), no row padding.
     EXPECT_EQ(std::count(im.data(), im.data() + 64 * 48, static_cast<std::uint8_t>(i & 0xff)), 64 * 48) << i;
   }
 }
