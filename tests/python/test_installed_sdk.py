@@ -180,3 +180,21 @@ def test_a_relative_onnxruntime_root_is_read_from_where_cmake_runs(installed, tm
     theirs = run_cmake("-S", str(REPO / "samples" / "cpp"), "-B", str(tmp_path / "b"), "-G", "Ninja",
                        f"-DCMAKE_PREFIX_PATH={installed / 'prefix'}", env=integrator_env(ONNXRUNTIME_ROOT=relative))
     assert onnxruntime_found(theirs) == expected
+
+
+def test_without_a_root_the_build_finds_a_system_install_laid_out_as_debians(tmp_path):
+    # Debian 13's libonnxruntime-dev: the headers in include/onnxruntime/, the library in lib/. A prefix so laid
+    # out (CMAKE_PREFIX_PATH standing in for /usr) is what the build finds when no ONNXRUNTIME_ROOT is given.
+    ort = REPO / ".deps" / "onnxruntime"
+    if not (ort / "include").is_dir():
+        pytest.skip("no .deps/onnxruntime to lay out as a system install")
+    prefix = tmp_path / "usr"
+    (prefix / "include").mkdir(parents=True)
+    (prefix / "include" / "onnxruntime").symlink_to(ort / "include")
+    (prefix / "lib").mkdir()
+    (prefix / "lib" / "libonnxruntime.so").symlink_to(ort / "lib" / "libonnxruntime.so")
+    configured = cmake("-S", str(REPO), "-B", str(tmp_path / "sdk"), "-G", "Ninja",
+                       f"-DCMAKE_PREFIX_PATH={prefix}", env=integrator_env())
+    assert configured.returncode == 0, configured.stdout + configured.stderr
+    found = f"-- ONNX Runtime: {prefix}/lib/libonnxruntime.so (headers: {prefix}/include/onnxruntime,"
+    assert found in configured.stdout, configured.stdout
