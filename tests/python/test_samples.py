@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import importlib.util
 import io
+import socket
 import subprocess
 import sys
 import threading
@@ -13,6 +14,7 @@ import time
 
 import hmdtrack
 import numpy as np
+import pytest
 from conftest import REPO
 from test_oak import _frame, _tracker_and_queues
 
@@ -78,10 +80,61 @@ def test_the_oak_sample_says_when_there_is_no_device(default_model):
     from hmdtrack.oak import devices
 
     if devices():
-        import pytest
-
         pytest.skip("an OAK is attached")
     run = subprocess.run([sys.executable, str(REPO / "samples" / "python" / "oak_capture.py"), "--model",
                           str(default_model), "--camera", "mouth=CAM_A", "eye_left=CAM_B", "eye_right=CAM_C"],
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 1 and "oak_capture: no OAK device found" in run.stderr, run.stderr
+
+
+def _osc_receiver():
+    """A python-osc server on a free local port (an independent decoder of the OSC the sample sends)."""
+    dispatcher_mod = pytest.importorskip("pythonosc.dispatcher")
+    from pythonosc import osc_server
+
+    received = {"/hmdtrack/z": [], "/hmdtrack/status": []}
+    dispatcher = dispatcher_mod.Dispatcher()
+    for address, messages in received.items():
+        dispatcher.map(address, lambda _addr, *args, messages=messages: messages.append(args))
+    server = osc_server.ThreadingOSCUDPServer(("127.0.0.1", 0), dispatcher)
+    server.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)  # the whole unpaced burst
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    return server, received
+
+
+def test_the_streaming_sample_sends_the_replay_trackers_z_by_osc(real_recording, default_model):
+    expected = list(hmdtrack.Tracker(str(real_recording), str(default_model)))
+    server, received = _osc_receiver()
+    try:
+        run = subprocess.run([sys.executable, str(REPO / "samples" / "python" / "stream_z.py"), "--model",
+                              str(default_model), "--to", f"127.0.0.1:{server.server_address[1]}", "--recording",
+                              str(real_recording), "--as-fast-as-possible"],
+                             capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0, run.stderr
+        for _ in range(100):  # the last datagrams may still be on their way to the server's thread
+            if len(received["/hmdtrack/z"]) >= len(expected):
+                break
+            time.sleep(0.05)
+    finally:
+        server.shutdown()
+    assert f"done: {len(expected)} headset frames sent" in run.stderr
+    z = {args[0]: args[1:] for args in received["/hmdtrack/z"]}
+    assert sorted(z) == [e.timestamp for e in expected]
+    for e in expected:  # float32 on the wire: the replay Tracker's z to float32's precision
+        np.testing.assert_allclose(np.array(z[e.timestamp]), e.z, rtol=1e-6, atol=1e-6)
+    assert len(received["/hmdtrack/status"]) == len(expected)
+    assert all(valid == 1 for _t, _confidence, valid, _latency in received["/hmdtrack/status"])
+
+
+def test_the_streaming_sample_refuses_what_it_cannot_open(default_model):
+    for args, says in ((["--camera", "mouth=/dev/hmdtrack-no-such-camera"], "no such camera"),
+                       (["--camera", "mouth"], "--camera expects ROLE=DEVICE"),
+                       (["--recording", "/nonexistent"], "/nonexistent")):
+        run = subprocess.run([sys.executable, str(REPO / "samples" / "python" / "stream_z.py"), "--model",
+                              str(default_model), "--to", "127.0.0.1:9", *args],
+                             capture_output=True, text=True, timeout=60)
+        assert run.returncode == 1 and says in run.stderr, run.stderr
+    run = subprocess.run([sys.executable, str(REPO / "samples" / "python" / "stream_z.py"), "--model",
+                          str(default_model), "--to", "localhost", "--recording", "/nonexistent"],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 1 and "--to expects HOST:PORT, got 'localhost'" in run.stderr, run.stderr
