@@ -183,24 +183,12 @@ def _rois(items: list[str]) -> dict:
     return rois
 
 
-def build_calibration(session, result, rois):
-    from .headset_file import HeadsetCalibration, HeadsetCamera, crop_box
-
-    cams = {}
-    for role, c in result.cameras.items():
-        centre, radius = rois[role]
-        cams[role] = HeadsetCamera(role, c.model, c.T_head_cam, crop_box(c.model, c.T_head_cam, centre, radius),
-                                   c.sigma_rotation_deg, c.sigma_translation_mm, c.residuals, len(c.views_used),
-                                   len(c.views_rejected))
-    return HeadsetCalibration(cams, session.T_rig_head[0], session.headset_id, result.method)
-
-
 def _extrinsics(args) -> int:
     import hmdtrack
 
     from .extrinsics import calibrate_board, calibrate_landmarks, propagate, read_landmarks
     from .geometry import rotation_angle_deg
-    from .headset_file import write_headset_calibration
+    from .headset_file import headset_calibration, write_headset_calibration
     from .session import load_session
 
     rois = _rois(args.roi)
@@ -213,7 +201,7 @@ def _extrinsics(args) -> int:
         result = calibrate_board(session)
     else:
         result = calibrate_landmarks(session, read_landmarks(args.landmarks))
-    cal = build_calibration(session, result, rois)
+    cal = headset_calibration(session, result, rois)
     if args.out:
         write_headset_calibration(args.out, cal)
     if args.poses_out:

@@ -112,6 +112,20 @@ def crop_box(model: CameraModel, T_head_cam: np.ndarray, centre, radius: float, 
                 int(round(y0)) if int(round(y0)) + H <= model.height else model.height - H, W, H)
 
 
+def headset_calibration(session, result, rois: dict | None = None) -> HeadsetCalibration:
+    """The headset calibration of an extrinsics result (`calibrate_board`, `calibrate_landmarks`) on its session:
+    each camera's pose and how sure it is, and the crop box around its region of interest (`rois`: role → (centre
+    in the head frame in m, radius in m); DEFAULT_ROI for the roles not given)."""
+    rois = {**DEFAULT_ROI, **(rois or {})}
+    cams = {}
+    for role, c in result.cameras.items():
+        centre, radius = rois[role]
+        cams[role] = HeadsetCamera(role, c.model, c.T_head_cam, crop_box(c.model, c.T_head_cam, centre, radius),
+                                   c.sigma_rotation_deg, c.sigma_translation_mm, c.residuals, len(c.views_used),
+                                   len(c.views_rejected))
+    return HeadsetCalibration(cams, session.T_rig_head[0], session.headset_id, result.method)
+
+
 def _fmt(v):
     return [float(x) for x in np.asarray(v).ravel()]
 

@@ -138,3 +138,63 @@ def test_the_streaming_sample_refuses_what_it_cannot_open(default_model):
                           str(default_model), "--to", "localhost", "--recording", "/nonexistent"],
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 1 and "--to expects HOST:PORT, got 'localhost'" in run.stderr, run.stderr
+
+
+def _calibrate_sample(*args):
+    return subprocess.run([sys.executable, str(REPO / "samples" / "python" / "calibrate_headset.py"), *map(str, args)],
+                          capture_output=True, text=True, timeout=300)
+
+
+def _pose_errors(calibration, recording):
+    """Each camera's rotation (°) and translation (mm) error of the file as the SDK reads it, against the truth."""
+    from hmdtrack_calibration.geometry import rotation_angle_deg
+
+    read = hmdtrack.HeadsetCalibration.load(str(calibration))
+    truth = hmdtrack.RecordingReader(str(recording)).read_transforms("T_head_cam")
+    errors = {}
+    for role, values in read.T_head_cam.items():
+        T, T_true = np.array(values).reshape(4, 4), np.array(truth[role]).reshape(4, 4)
+        errors[role] = (rotation_angle_deg(T[:3, :3], T_true[:3, :3]), 1e3 * np.linalg.norm(T[:3, 3] - T_true[:3, 3]))
+    return errors
+
+
+def test_the_calibration_sample_writes_the_file_the_sdk_reads(tmp_path):
+    session = REPO / "tests" / "fixtures" / "sim-calibration"
+    run = _calibrate_sample("--session", session, "--out", tmp_path / "headset.yaml")
+    assert run.returncode == 0, run.stderr
+    assert len(run.stdout.splitlines()) == 3 and "against the ground truth" in run.stdout
+    # The command line's computation (`hmdtrack calibrate extrinsics`), to the byte.
+    cli = subprocess.run([sys.executable, "-m", "hmdtrack", "calibrate", "extrinsics", "--recording", str(session),
+                          "--out", str(tmp_path / "cli.yaml"), "--json"], capture_output=True, text=True, timeout=300)
+    assert cli.returncode == 0, cli.stderr
+    assert (tmp_path / "headset.yaml").read_bytes() == (tmp_path / "cli.yaml").read_bytes()
+    for role, (rotation_deg, translation_mm) in _pose_errors(tmp_path / "headset.yaml", session).items():
+        # The bound of test_calibration.py's test of the same session (measured 0.21-0.29° and 0.12-0.16 mm).
+        assert rotation_deg < 0.5 and translation_mm < 0.5, role
+    assert set(hmdtrack.HeadsetCalibration.load(str(tmp_path / "headset.yaml")).crops) == set(hmdtrack.ROLES)
+
+
+def test_the_calibration_sample_takes_the_lenses_from_a_board_session(tmp_path):
+    board = tmp_path / "board"
+    made = subprocess.run([sys.executable, "-m", "hmdtrack", "simulate", "--out", str(board), "--calibration-board",
+                           "--rig", "2", "--rig-size", "640x480", "--size", "200x200", "--frames", "90", "--fps", "6",
+                           "--seed", "102", "--quiet"], capture_output=True, text=True, timeout=300)
+    assert made.returncode == 0, made.stderr
+    session = REPO / "tests" / "fixtures" / "sim-calibration"
+    run = _calibrate_sample("--session", session, "--board-session", board, "--out", tmp_path / "headset.yaml")
+    assert run.returncode == 0, run.stderr
+    assert run.stderr.count(" lens: rms ") == 3
+    # The lenses calibrated from the board's views instead of given: the poses as close to the truth within twice
+    # the bound with the true lenses (a lens fit to tens of views leaves a bias the pose absorbs).
+    for role, (rotation_deg, translation_mm) in _pose_errors(tmp_path / "headset.yaml", session).items():
+        assert rotation_deg < 1.0 and translation_mm < 1.0, role
+
+
+def test_the_calibration_sample_names_what_it_cannot_use(tmp_path):
+    run = _calibrate_sample("--session", REPO / "tests" / "fixtures" / "sim-real", "--out", tmp_path / "h.yaml")
+    assert run.returncode == 1 and run.stderr.startswith("calibrate_headset: "), run.stderr
+    assert "does not describe a ChArUco board" in run.stderr and not (tmp_path / "h.yaml").exists()
+    run = _calibrate_sample("--session", REPO / "tests" / "fixtures" / "sim-real", "--board", "charuco:7x5:0.009:0.007",
+                            "--out", tmp_path / "h.yaml")
+    assert run.returncode == 1 and "no rig cameras" in run.stderr, run.stderr
+    assert not (tmp_path / "h.yaml").exists()
