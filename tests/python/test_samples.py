@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """samples/python: what an integrator copies runs, and tracks as the replay Tracker does (samples/cpp:
-test_installed_sdk.py)."""
+test_installed_sdk.py); the streaming sample's OSC is the replay Tracker's z, the calibration sample's file the
+command line's and near the ground truth."""
 
 from __future__ import annotations
 
