@@ -117,6 +117,9 @@ class RecordingWriter {
   /// Writes one frame as a PNG; the image must match the camera's size and format. Calls for different
   /// cameras may run at once (on threads of their own; the Recorder writes so).
   void write_frame(std::size_t camera, Timestamp timestamp, const ImageView& image);
+  /// Whether write_frame would take a frame of `camera` at `timestamp`: not negative and after the camera's
+  /// previous frame (data.csv increases). Safe beside writes of other cameras.
+  bool follows(std::size_t camera, Timestamp timestamp) const;
   /// Sets (or replaces) one metadata entry of hmdtrack.yaml, which close() writes.
   void set_metadata(const std::string& key, const std::string& value);
   /// Writes groundtruth/NAME.csv and lists it in hmdtrack.yaml.

@@ -34,7 +34,6 @@ struct Recorder::Impl {
   struct Camera {
     std::size_t index = 0;  // in the writer
     std::unique_ptr<BoundedQueue<FrameRef>> queue;
-    std::optional<Timestamp> last;
     std::atomic<std::uint64_t> written{0};
     std::thread thread;
   };
@@ -64,7 +63,7 @@ struct Recorder::Impl {
 
   Impl(std::unique_ptr<FrameSource> s, const fs::path& o, RecordingInfo info, RecorderOptions opt)
       : source(std::move(s)), out(o), options(std::move(opt)), cams(source->cameras()),
-        pool(std::max<std::size_t>(options.buffers, 1), largest(cams)) {
+        pool(std::max<std::size_t>(options.buffers, 1), largest(cams)) {  // its capacity: the frames in flight at most
     // Everything that can be refused is checked before the writer makes a folder.
     std::vector<CameraInfo> described;
     for (const auto& c : cams) {
@@ -89,7 +88,7 @@ struct Recorder::Impl {
       for (const auto& d : described) {
         auto cam = std::make_unique<Camera>();
         cam->index = writer->add_camera(d);
-        cam->queue = std::make_unique<BoundedQueue<FrameRef>>(pool_size(), DropPolicy::block);
+        cam->queue = std::make_unique<BoundedQueue<FrameRef>>(pool.capacity(), DropPolicy::block);
         cameras.push_back(std::move(cam));
       }
     } catch (...) {
@@ -109,8 +108,6 @@ struct Recorder::Impl {
       fs::remove_all(out / "mav0", ec);  // the writer refuses a folder with mav0/: it made this one
     }
   }
-
-  std::size_t pool_size() const { return std::max<std::size_t>(options.buffers, 1); }
 
   static RecordingInfo with_provenance(RecordingInfo info) {
     info.metadata.emplace("recorded_by", "hmdtrack record " + version());
@@ -165,9 +162,9 @@ struct Recorder::Impl {
     {
       std::unique_lock<std::mutex> lock(flight_mutex);
       if (options.lossless) {
-        flight_changed.wait(lock, [&] { return in_flight < pool_size() || stopped; });
+        flight_changed.wait(lock, [&] { return in_flight < pool.capacity() || stopped; });
       }
-      if (in_flight >= pool_size()) {
+      if (in_flight >= pool.capacity()) {
         dropped.fetch_add(1);
         return;
       }
@@ -220,12 +217,11 @@ struct Recorder::Impl {
       const Frame& frame = **f;
       if (broken || failed.load()) {
         dropped.fetch_add(1);  // taken and let go, so that the source is never held back; counted
-      } else if (frame.device_ns < 0 || (cam.last && frame.device_ns <= *cam.last)) {
-        out_of_order.fetch_add(1);
+      } else if (!writer->follows(cam.index, frame.device_ns)) {
+        out_of_order.fetch_add(1);  // counted, where the writer would refuse it
       } else {
         try {
           writer->write_frame(cam.index, frame.device_ns, {frame.data, frame.width, frame.height, frame.stride, frame.format});
-          cam.last = frame.device_ns;
           cam.written.fetch_add(1);
           Timestamp seen = first.load();  // the first frame recorded, of any camera: where a neutral hold starts
           while (frame.device_ns < seen && !first.compare_exchange_weak(seen, frame.device_ns)) {

@@ -151,7 +151,7 @@ void RecordingWriter::write_frame(std::size_t camera, Timestamp timestamp, const
   impl_->check_open();
   if (camera >= impl_->cameras.size()) throw Error("RecordingWriter::write_frame: no camera " + std::to_string(camera));
   Impl::Camera& cam = impl_->cameras[camera];
-  if (timestamp < 0 || (cam.last && timestamp <= *cam.last)) {
+  if (!follows(camera, timestamp)) {
     throw Error("RecordingWriter::write_frame: " + cam.info.name + ": timestamp " + std::to_string(timestamp) +
                 " is not after the previous frame's");
   }
@@ -168,6 +168,12 @@ void RecordingWriter::write_frame(std::size_t camera, Timestamp timestamp, const
   cam.csv << timestamp << "," << filename << "\n";
   if (!cam.csv) throw Error((cam.folder / detail::kDataCsv).string() + ": write failed");
   cam.last = timestamp;
+}
+
+bool RecordingWriter::follows(std::size_t camera, Timestamp timestamp) const {
+  if (camera >= impl_->cameras.size()) throw Error("RecordingWriter::follows: no camera " + std::to_string(camera));
+  const std::optional<Timestamp>& last = impl_->cameras[camera].last;
+  return timestamp >= 0 && (!last || timestamp > *last);
 }
 
 void RecordingWriter::set_metadata(const std::string& key, const std::string& value) {
