@@ -39,6 +39,11 @@ class FakeV4l2 : public V4l2Device {
   std::uint32_t fail_from_frame = UINT32_MAX;
   int dequeue_errno = ENODEV;
   int dequeues_failed = 0;
+  // From this frame on poll fails with poll_errno, poll_failures_left times (-1: every time); poll_fails counts.
+  std::uint32_t poll_fail_from_frame = UINT32_MAX;
+  int poll_errno = EBADF;
+  int poll_failures_left = -1;
+  int poll_fails = 0;
 
   int open(const std::string& path) override {
     if (path == "/dev/busy") return errno = EBUSY, -1;
@@ -56,6 +61,10 @@ class FakeV4l2 : public V4l2Device {
   int poll(int, int) override {
     std::this_thread::sleep_for(1ms);
     std::lock_guard<std::mutex> lock(mutex_);
+    if (frame_ >= poll_fail_from_frame && poll_failures_left != 0) {
+      if (poll_failures_left > 0) --poll_failures_left;
+      return ++poll_fails, errno = poll_errno, -1;
+    }
     return queued_.empty() && frame_ < fail_from_frame ? 0 : 1;  // a failed device polls ready (POLLERR)
   }
   int ioctl(int, unsigned long request, void* arg) override {
@@ -334,6 +343,43 @@ TEST(V4l2, ACameraThatStopsDeliveringEndsTheSourceWithItsReason) {
     EXPECT_THROW(source.finished(), Error);  // and keeps saying so
     source.stop();
   }
+}
+
+TEST(V4l2, APollInterruptedBySignalsIsRetriedAndAFailedPollEndsTheSource) {
+  {  // EINTR: a signal woke poll, nothing is wrong with the camera
+    auto fake = std::make_shared<FakeV4l2>();
+    fake->poll_fail_from_frame = 3;
+    fake->poll_errno = EINTR;
+    fake->poll_failures_left = 20;
+    std::atomic<int> frames{0};
+    V4l2Source source({camera("/dev/video0")}, fake, 4);
+    source.start([&](FrameRef) { ++frames; });
+    for (int i = 0; i < 2000 && frames.load() < 10; ++i) std::this_thread::sleep_for(1ms);
+    EXPECT_GE(frames.load(), 10) << "capture stopped at an interrupted poll";
+    EXPECT_NO_THROW(EXPECT_FALSE(source.finished()));
+    source.stop();
+    EXPECT_EQ(fake->poll_fails, 20);
+  }
+  auto fake = std::make_shared<FakeV4l2>();  // any other error: the descriptor or the kernel failed
+  fake->poll_fail_from_frame = 3;
+  fake->poll_errno = ENOMEM;
+  std::atomic<int> frames{0};
+  V4l2Source source({camera("/dev/video0")}, fake, 4);
+  source.start([&](FrameRef) { ++frames; });
+  std::string why;
+  for (int i = 0; i < 2000 && why.empty(); ++i) {
+    try {
+      source.finished();
+      std::this_thread::sleep_for(1ms);
+    } catch (const Error& e) {
+      why = e.what();
+    }
+  }
+  EXPECT_NE(why.find("/dev/video0: capture stopped: poll failed"), std::string::npos) << why;
+  EXPECT_NE(why.find(std::strerror(ENOMEM)), std::string::npos) << why;
+  EXPECT_EQ(frames.load(), 3);
+  EXPECT_EQ(fake->poll_fails, 1);  // not retried
+  source.stop();
 }
 
 TEST(V4l2, ARecordingOfAnUnpluggedCameraFailsWithTheCamerasError) {
