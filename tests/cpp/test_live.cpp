@@ -121,6 +121,49 @@ TEST(FramePool, HandsOutEachBufferOnceAndTakesItBackWithTheLastReference) {
   EXPECT_EQ(pool.in_use(), 2u);
 }
 
+TEST(FramePool, CopiesAFramePackingItsRowsOrTakingTheYPlaneOfYuyv) {
+  FramePool pool(1, 12);
+  // 3 × 2 gray8 rows 5 bytes apart (two of padding), then the same as YUYV (Y, then U or V: 100 + x).
+  const std::uint8_t gray[] = {1, 2, 3, 0, 0, 4, 5, 6, 0, 0};
+  Frame f = frame_of(CameraRole::eye_left, gray, 3, 2, 5, 41);
+  f.host_ns = 42;
+  f.sequence = 9;
+  FrameRef a = pool.copy(f);
+  ASSERT_TRUE(a);
+  EXPECT_EQ(a->stride, 3);
+  EXPECT_EQ(a->data, a.mutable_data());  // the pool's buffer, not the caller's memory
+  EXPECT_EQ(std::vector<std::uint8_t>(a->data, a->data + 6), (std::vector<std::uint8_t>{1, 2, 3, 4, 5, 6}));
+  EXPECT_EQ(a->role, CameraRole::eye_left);
+  EXPECT_EQ(a->host_ns, 42);
+  EXPECT_EQ(a->device_ns, 41);
+  EXPECT_EQ(a->sequence, 9u);
+  EXPECT_FALSE(pool.copy(f));  // the one buffer is in use: empty, counted
+  EXPECT_EQ(pool.exhausted(), 1u);
+  a.reset();
+  const std::uint8_t yuyv[] = {1, 100, 2, 101, 3, 102, 0, 4, 100, 5, 101, 6, 102, 0};
+  Frame y = f;
+  y.format = PixelFormat::yuyv;
+  y.stride = 7;
+  y.data = yuyv;
+  FrameRef luma = pool.copy(y, /*y_plane=*/true);
+  ASSERT_TRUE(luma);
+  EXPECT_EQ(luma->format, PixelFormat::gray8);
+  EXPECT_EQ(luma->stride, 3);
+  EXPECT_EQ(std::vector<std::uint8_t>(luma->data, luma->data + 6), (std::vector<std::uint8_t>{1, 2, 3, 4, 5, 6}));
+  luma.reset();
+  FrameRef whole = pool.copy(y);  // without y_plane: both bytes of each pixel, still packed
+  ASSERT_TRUE(whole);
+  EXPECT_EQ(whole->format, PixelFormat::yuyv);
+  EXPECT_EQ(whole->stride, 6);
+  EXPECT_EQ(std::vector<std::uint8_t>(whole->data, whole->data + 12),
+            (std::vector<std::uint8_t>{1, 100, 2, 101, 3, 102, 4, 100, 5, 101, 6, 102}));
+  whole.reset();
+  Frame big = f;
+  big.width = 7;  // 14 bytes: more than a buffer holds
+  big.stride = 7;
+  EXPECT_THROW(pool.copy(big), Error);
+}
+
 TEST(FramePool, LentMemoryIsReleasedByItsOwner) {
   int released = 0;
   {

@@ -81,6 +81,10 @@ class FramePool {
   /// `release(context)` runs when the last reference goes, and the record returns to the pool.
   /// When every record is in use, release runs at once and the result is empty (counted as exhausted).
   FrameRef lend(const Frame& frame, void (*release)(void* context), void* context);
+  /// A free buffer holding a copy of `frame`: its record, and its pixels with the rows packed (stride = width ×
+  /// bytes per pixel); with `y_plane`, a YUYV frame becomes its Y plane (gray8, the luma every other byte).
+  /// Empty when every buffer is in use, as acquire(); throws Error when the pixels do not fit a buffer.
+  FrameRef copy(const Frame& frame, bool y_plane = false);
   std::size_t capacity() const { return slots_.size(); }
   std::size_t bytes_per_buffer() const { return bytes_; }
   std::size_t in_use() const;

@@ -1,6 +1,8 @@
 // SPDX-License-Identifier: Apache-2.0
 #include "hmdtrack/frame.hpp"
 
+#include <cstring>
+#include <string>
 #include <utility>
 
 #include "hmdtrack/error.hpp"
@@ -107,6 +109,35 @@ FrameRef FramePool::acquire() {
   slot->frame.data = slot->buffer;
   slot->refs.store(1, std::memory_order_relaxed);
   return FrameRef(slot);
+}
+
+FrameRef FramePool::copy(const Frame& frame, bool y_plane) {
+  const bool luma = y_plane && frame.format == PixelFormat::yuyv;
+  const PixelFormat format = luma ? PixelFormat::gray8 : frame.format;
+  const auto row = static_cast<std::size_t>(frame.width) * static_cast<std::size_t>(bytes_per_pixel(format));
+  if (row * static_cast<std::size_t>(frame.height) > bytes_) {
+    throw Error("FramePool::copy: a " + std::to_string(frame.width) + "x" + std::to_string(frame.height) +
+                " frame needs " + std::to_string(row * static_cast<std::size_t>(frame.height)) +
+                " bytes, the pool's buffers hold " + std::to_string(bytes_));
+  }
+  FrameRef ref = acquire();
+  if (!ref) return ref;
+  Frame& h = ref.header();
+  std::uint8_t* pixels = ref.mutable_data();
+  h = frame;
+  h.format = format;
+  h.stride = static_cast<int>(row);
+  h.data = pixels;
+  for (int y = 0; y < frame.height; ++y) {
+    const std::uint8_t* src = frame.data + static_cast<std::size_t>(y) * static_cast<std::size_t>(frame.stride);
+    std::uint8_t* dst = pixels + static_cast<std::size_t>(y) * row;
+    if (luma) {
+      for (int x = 0; x < frame.width; ++x) dst[x] = src[2 * x];
+    } else {
+      std::memcpy(dst, src, row);
+    }
+  }
+  return ref;
 }
 
 FrameRef FramePool::lend(const Frame& frame, void (*release)(void*), void* context) {

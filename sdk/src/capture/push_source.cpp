@@ -1,6 +1,5 @@
 // SPDX-License-Identifier: Apache-2.0
 #include <algorithm>
-#include <cstring>
 #include <thread>
 
 #include "hmdtrack/error.hpp"
@@ -90,22 +89,11 @@ bool PushSource::push(const Frame& frame) {
   check(frame, "PushSource::push");
   if (!begin_push()) return false;
   const PushRunning running{pushing_};
-  FrameRef ref = pool_.acquire();
+  FrameRef ref = pool_.copy(frame);
   if (!ref) return false;  // counted by the pool
   Frame& h = ref.header();
-  h.host_ns = frame.host_ns != 0 ? frame.host_ns : monotonic_now();
-  h.device_ns = frame.device_ns;
+  if (h.host_ns == 0) h.host_ns = monotonic_now();
   h.sequence = sequence_.fetch_add(1);
-  h.role = frame.role;
-  h.format = frame.format;
-  h.width = frame.width;
-  h.height = frame.height;
-  const int row = frame.width * bytes_per_pixel(frame.format);
-  h.stride = row;
-  for (int y = 0; y < frame.height; ++y) {
-    std::memcpy(ref.mutable_data() + static_cast<std::size_t>(y) * row,
-                frame.data + static_cast<std::size_t>(y) * frame.stride, row);
-  }
   sink_(std::move(ref));
   delivered_.fetch_add(1);
   return true;

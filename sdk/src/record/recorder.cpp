@@ -5,7 +5,6 @@
 #include <array>
 #include <atomic>
 #include <condition_variable>
-#include <cstring>
 #include <limits>
 #include <mutex>
 #include <string>
@@ -170,28 +169,7 @@ struct Recorder::Impl {
       }
       ++in_flight;
     }
-    FrameRef copy = pool.acquire();  // in_flight < buffers: one is free
-    Frame& h = copy.header();
-    h.host_ns = frame->host_ns;
-    h.device_ns = frame->device_ns;
-    h.sequence = frame->sequence;
-    h.role = frame->role;
-    h.format = frame->format;
-    h.width = frame->width;
-    h.height = frame->height;
-    const int row = frame->width * bytes_per_pixel(frame->format == PixelFormat::yuyv ? PixelFormat::gray8 : frame->format);
-    const int step = frame->format == PixelFormat::yuyv ? 2 : 1;  // YUYV: every other byte is Y
-    for (int y = 0; y < frame->height; ++y) {
-      const std::uint8_t* src = frame->data + static_cast<std::size_t>(y) * frame->stride;
-      std::uint8_t* dst = copy.mutable_data() + static_cast<std::size_t>(y) * row;
-      if (step == 1) {
-        std::memcpy(dst, src, static_cast<std::size_t>(row));
-      } else {
-        for (int x = 0; x < frame->width; ++x) dst[x] = src[2 * x];
-      }
-    }
-    h.stride = row;
-    if (frame->format == PixelFormat::yuyv) h.format = PixelFormat::gray8;
+    FrameRef copy = pool.copy(*frame, /*y_plane=*/true);  // in_flight < buffers: one is free
     frame = FrameRef();  // the source's buffer goes back before the frame waits to be written
     if (!cameras[static_cast<std::size_t>(k)]->queue->push(std::move(copy))) done_with_one();  // closed: stopping
   }
