@@ -26,10 +26,13 @@ With --referenced NAME... it also prints the bound for an encoder whose session 
 parameters outright (a neutral hold: their values at rest are known, so the encoder reads them, not their
 deviations), the others read as deviations from the session's running mean plus the training recordings'
 mean — in expression space (the avatar map of the expression so read) beside the same figure with nothing
-referenced, to compare like with like (models/README.md, session 22: the eyes' parameters referenced).
+referenced, to compare like with like (models/README.md, session 22: the eyes' parameters referenced). With
+--median as well, the other parameters are read as deviations from the session's running *median* plus the mean
+of the training recordings' medians (models/README.md, session 27: a face that rests most of the time is nearer
+its median than its mean).
 
   .venv/bin/python scripts/session_bound.py --train TRAIN_SYN... --recording EVAL... [--parameters]
-                                            [--unread vergence ...] [--referenced gaze_yaw ...]
+                                            [--unread vergence ...] [--referenced gaze_yaw ... [--median]]
 """
 
 import argparse
@@ -81,13 +84,20 @@ def unread_bounds(expression: np.ndarray, held: np.ndarray, unread: list[str], o
     return bounds(avatar(expression), offset, warmup, read=avatar(blind))
 
 
-def referenced_bounds(expression: np.ndarray, held: np.ndarray, referenced: list[str], unread: list[str] = ()) -> dict:
+def running_median(x: np.ndarray) -> np.ndarray:
+    """Row t: the median of rows 0..t."""
+    return np.stack([np.median(x[:t + 1], axis=0) for t in range(len(x))])
+
+
+def referenced_bounds(expression: np.ndarray, held: np.ndarray, referenced: list[str], unread: list[str] = (),
+                      centre=running_mean) -> dict:
     """Causal r2, in expression space, of an encoder that reads the parameters `referenced` outright and every
-    other one as its deviation from the session's running mean plus `held` (the training recordings' mean
-    expression [P]), the parameters `unread` at `held`; beside it the same with nothing referenced."""
+    other one as its deviation from the session's running mean (or `centre`, running_median) plus `held` (the
+    training recordings' mean expression [P], or their medians' mean), the parameters `unread` at `held`; beside it
+    the same with nothing referenced."""
     avatar = AvatarCode()
     z = avatar(expression)
-    deviations = expression - running_mean(expression) + held
+    deviations = expression - centre(expression) + held
     read = deviations.copy()
     for name in referenced:
         read[:, INDEX[name]] = expression[:, INDEX[name]]
@@ -113,18 +123,27 @@ def main() -> None:
                     help="also the bound with these facial parameters unread (held at the training recordings' mean)")
     ap.add_argument("--referenced", nargs="+", default=[], metavar="NAME", choices=sorted(INDEX),
                     help="also the bound with these facial parameters given by a session reference (read outright)")
+    ap.add_argument("--median", action="store_true",
+                    help="with --referenced: the other parameters' deviations from the session's running median")
     args = ap.parse_args()
     offset = np.concatenate([ground_truth_z(p) for p in args.train]).mean(axis=0)
     report = {p: {k: round(v, 4) for k, v in bounds(ground_truth_z(p), offset, args.warmup).items()}
               for p in args.recording}
+    if args.median and not args.referenced:
+        ap.error("--median needs --referenced")
     if args.parameters or args.unread or args.referenced:
-        held = np.concatenate([ground_truth(p, "expression") for p in args.train]).mean(axis=0)
+        training = [ground_truth(p, "expression") for p in args.train]
+        held = np.concatenate(training).mean(axis=0)
         for p in args.recording:
             expression = ground_truth(p, "expression")
             if args.referenced:
                 unread = f"_{'_'.join(args.unread)}_unread" if args.unread else ""
                 ref = referenced_bounds(expression, held, args.referenced, args.unread)
                 report[p].update({f"{k}{unread}": round(v, 4) for k, v in ref.items()})
+                if args.median:
+                    medians = np.mean([np.median(e, axis=0) for e in training], axis=0)
+                    ref = referenced_bounds(expression, medians, args.referenced, args.unread, running_median)
+                    report[p][f"causal_referenced_median{unread}"] = round(ref["causal_referenced"], 4)
             if args.unread and not args.referenced:
                 blind = unread_bounds(expression, held, args.unread, offset, args.warmup)
                 report[p].update({f"{k}_{'_'.join(args.unread)}_unread": round(v, 4) for k, v in blind.items()})

@@ -225,6 +225,18 @@ def causal_session_standardize(h: torch.Tensor, floor: float = SESSION_FLOOR,
     return session_standardize(x, before(x), before(x * x), earlier, floor, reference, weight).to(h.dtype)
 
 
+def causal_median_standardize(h: torch.Tensor, floor: float = SESSION_FLOOR) -> torch.Tensor:
+    """Every frame of one session h [N, 1, H, W] in time order centred on the per-pixel median of h over the
+    frames up to it (torch's median: the lower of the two middle values), over the session's causal spread
+    (`session_standardize`'s). HeadsetEncoder's ``session_median``, an experiment no runtime runs."""
+    x = h.double()
+    n = torch.arange(len(x), dtype=x.dtype).view(-1, 1, 1, 1)
+    m = torch.cumsum(x, dim=0) / (n + 1)
+    q = torch.cumsum(x * x, dim=0) / (n + 1)
+    centre = torch.stack([x[:t + 1].median(dim=0).values for t in range(len(x))])
+    return ((x - centre) / session_spread(m, q, floor)).to(h.dtype)
+
+
 class HeadsetEncoder(nn.Module):
     """E(H_t) -> (mu_y, log sigma_y). Inputs are [N, 1, H, W] float tensors, normalized as the package says.
 
@@ -272,13 +284,19 @@ class HeadsetEncoder(nn.Module):
     bound); the reference tells it. The spread stays the session's. Training centres each recording on
     its hold's frames (FrameSet.neutral); the runtime on the hold the integrator marks, or the recording's
     (`neutral_references`, docs/model-package.md).
+
+    With ``session_median`` (roles; an experiment, models/README.md, session 27) those cameras' images are
+    centred on the per-pixel median of the session's h instead of its mean (the running median of the
+    frames so far in `encode_session`): a face that rests most of the time is nearer its median than its
+    mean. No package can carry it: the runtime keeps no running median, and `hmdtrack export` refuses it.
     """
 
     def __init__(self, input_sizes: dict[str, tuple[int, int]] | None = None, base_width: int = 64,
                  latent_dim: int = 256, kernel_size: int = 4, highpass_sigma: float = 0.0,
                  contrast_sigma: float = 0.0, input_normalization: tuple[float, float] = (0.5, 0.5),
                  log_floor: float = LOG_FLOOR, session_normalization: bool = False,
-                 session_floor: float = SESSION_FLOOR, session_reference: tuple[str, ...] = ()):
+                 session_floor: float = SESSION_FLOOR, session_reference: tuple[str, ...] = (),
+                 session_median: tuple[str, ...] = ()):
         super().__init__()
         input_sizes = input_sizes or {role: (256, 256) for role in ROLES}
         if set(input_sizes) != set(ROLES):
@@ -301,6 +319,15 @@ class HeadsetEncoder(nn.Module):
             raise ValueError("session_reference needs session_normalization (it is the centre of the session's "
                              "standardization)")
         self.session_reference = tuple(r for r in ROLES if r in session_reference)
+        unknown = sorted(set(session_median) - set(ROLES))
+        if unknown:
+            raise ValueError(f"session_median: unknown cameras {unknown}, expected some of {list(ROLES)}")
+        if session_median and not self.session_normalization:
+            raise ValueError("session_median needs session_normalization (it is the centre of the session's "
+                             "standardization)")
+        if set(session_median) & set(session_reference):
+            raise ValueError("a camera is centred on its session's reference or on its median, not both")
+        self.session_median = tuple(r for r in ROLES if r in session_median)
         if not self.log_floor > 0:
             raise ValueError(f"log_floor must be positive, got {log_floor}")
         self.input_normalization = (float(input_normalization[0]), float(input_normalization[1]))
@@ -420,8 +447,15 @@ class HeadsetEncoder(nn.Module):
         """One session's frames H (role -> [N, 1, H, W], in time order) as a session-normalized encoder's
         branches take them: transformed, then each standardized with the statistics of the frames up to it,
         the referenced cameras centred on the session's reference once `neutral` [N] has given one."""
-        return {r: causal_session_standardize(self.input_transform(H[r], r), self.session_floor,
-                                              neutral if r in self.session_reference else None) for r in ROLES}
+        out = {}
+        for r in ROLES:
+            h = self.input_transform(H[r], r)
+            if r in self.session_median:
+                out[r] = causal_median_standardize(h, self.session_floor)
+            else:
+                out[r] = causal_session_standardize(h, self.session_floor,
+                                                    neutral if r in self.session_reference else None)
+        return out
 
     def config(self) -> dict:
         return {"input_sizes": {r: list(s) for r, s in self.input_sizes.items()}, "base_width": self.base_width,
@@ -429,4 +463,5 @@ class HeadsetEncoder(nn.Module):
                 "contrast_sigma": self.contrast_sigma, "input_normalization": list(self.input_normalization),
                 "log_floor": self.log_floor, "session_normalization": self.session_normalization,
                 "session_floor": self.session_floor,
-                **({"session_reference": list(self.session_reference)} if self.session_reference else {})}
+                **({"session_reference": list(self.session_reference)} if self.session_reference else {}),
+                **({"session_median": list(self.session_median)} if self.session_median else {})}

@@ -267,6 +267,10 @@ def export_checkpoint(checkpoint: Path, out: Path, name: str, int8_calibration: 
     from .train import load_checkpoint
 
     model, config, step = load_checkpoint(checkpoint)
+    if model.encoder.session_median:
+        raise ValueError(f"export: {checkpoint} centres {', '.join(model.encoder.session_median)} on the session's "
+                         f"median (hmdtrack train --session-median, an experiment): the runtime keeps no running "
+                         f"median, so no package can run it")
     with torch.no_grad():
         A, b = (t.double().numpy() for t in model.regressor())
     if config.labelled_real:

@@ -95,6 +95,9 @@ class TrainConfig:
     # HeadsetEncoder's: these cameras centred on each session's neutral hold instead of its mean (models/README.md,
     # session 22)
     session_reference: list[str] = field(default_factory=list)
+    # HeadsetEncoder's, an experiment: these cameras centred on each session's per-pixel median (models/README.md,
+    # session 27); `hmdtrack export` refuses it, the runtime keeps no running median
+    session_median: list[str] = field(default_factory=list)
     augment_input_noise: float = 0.0  # augmentation: white noise, std ~ U(min, this), on each standardized input
     augment_input_noise_min: float = 0.0  # the least standard deviation of that noise
 
@@ -114,7 +117,8 @@ def build_model(config: TrainConfig) -> TrackingVAE:
                              highpass_sigma=config.highpass_sigma, contrast_sigma=config.contrast_sigma,
                              input_normalization=(NORMALIZATION["mean"], NORMALIZATION["std"]),
                              log_floor=config.log_floor, session_normalization=config.session_normalization,
-                             session_reference=tuple(config.session_reference))
+                             session_reference=tuple(config.session_reference),
+                             session_median=tuple(config.session_median))
     pool = config.decoder_pool
     decoder = HeadsetDecoder({r: (h // max(1, pool), w // max(1, pool)) for r, (h, w) in sizes.items()},
                              base_width=config.decoder_width, kernel_size=4, start_side=config.decoder_start)
@@ -188,6 +192,15 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     if config.session_reference and not config.session_normalization:
         raise ValueError("train: --session-reference needs --session-normalization (the reference is the centre of "
                          "the session's standardization)")
+    unknown = sorted(set(config.session_median) - set(ROLES))
+    if unknown:
+        raise ValueError(f"train: --session-median: unknown cameras {unknown}, expected some of {list(ROLES)}")
+    if config.session_median and not config.session_normalization:
+        raise ValueError("train: --session-median needs --session-normalization (the median is the centre of the "
+                         "session's standardization)")
+    if set(config.session_median) & set(config.session_reference):
+        raise ValueError("train: a camera is centred on its session's neutral hold (--session-reference) or on its "
+                         "median (--session-median), not both")
     if not 0 <= config.augment_input_noise_min <= config.augment_input_noise:
         raise ValueError(f"train: --augment-input-noise-min must be from 0 to --augment-input-noise "
                          f"({config.augment_input_noise:g}), got {config.augment_input_noise_min:g}")
@@ -407,6 +420,8 @@ def _session_statistics(encoder: HeadsetEncoder, data: FrameSet) -> dict:
                 h = torch.cat([encoder.input_transform(torch.from_numpy(data.inputs[role][idx[i:i + 1024]]), role)
                                for i in range(0, len(idx), 1024)])
                 mean, spread = session_statistics(h, encoder.session_floor)
+                if role in encoder.session_median:
+                    mean = h.median(dim=0, keepdim=True).values
                 if role in encoder.session_reference:
                     held = torch.from_numpy(data.neutral[idx])
                     if not held.any():

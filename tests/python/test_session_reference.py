@@ -18,7 +18,12 @@ import hmdtrack  # noqa: E402
 from conftest import copy_tree, package_with_manifest, without_hold  # noqa: E402
 from hmdtrack.session import SessionStatistics  # noqa: E402
 from hmdtrack_models.data import load_recordings  # noqa: E402
-from hmdtrack_models.encoder import causal_session_standardize, neutral_references, session_spread  # noqa: E402
+from hmdtrack_models.encoder import (  # noqa: E402
+    causal_median_standardize,
+    causal_session_standardize,
+    neutral_references,
+    session_spread,
+)
 from hmdtrack_models.export import export_checkpoint  # noqa: E402
 from hmdtrack_models.sim.expression import NAMES, neutral_state  # noqa: E402
 from hmdtrack_models.sim.session import SessionConfig, simulate  # noqa: E402
@@ -389,3 +394,42 @@ def test_a_new_hold_replaces_the_reference_and_a_reset_forgets_it_in_every_runti
     # A manifest whose reference block is null is one without it.
     null = SessionStatistics({**manifest["session"], "reference": None}, {r: (1, 1, 4, 4) for r in ROLES})
     assert list(null.reference) == []
+
+
+def test_a_median_centred_camera_is_centred_on_the_running_median_in_training_and_scoring(held, tmp_path):
+    """`--session-median` (an experiment, models/README.md session 27): training centres the camera on its
+    recording's per-pixel median of h, scoring on the median of the frames so far; export refuses it."""
+    g = torch.Generator().manual_seed(1)
+    h = torch.randn(7, 1, 2, 3, generator=g, dtype=torch.float64)
+    x = causal_median_standardize(h, 0.1)
+    n = torch.arange(1, 8, dtype=h.dtype).view(-1, 1, 1, 1)
+    m, q = torch.cumsum(h, 0) / n, torch.cumsum(h * h, 0) / n
+    for t in range(7):  # by hand: the lower middle of the sorted values so far, as torch.median takes
+        centre = torch.sort(h[:t + 1], dim=0).values[t // 2]
+        assert torch.allclose(x[t], (h[t] - centre) / session_spread(m[t:t + 1], q[t:t + 1], 0.1)[0]), t
+    real, syn = held
+    config = TrainConfig(real=[str(real)], synthetic=[str(syn)], out=str(tmp_path / "t"), steps=2, batch=4,
+                         input_size=32, base_width=4, decoder_width=8, checkpoint_every=2, threads=1, highpass_sigma=2,
+                         session_normalization=True, session_reference=EYES, session_median=["mouth"])
+    model = build_model(config)
+    data = load_recordings([str(syn), str(real)], config.inputs())
+    stats = _session_statistics(model.encoder, data)
+    with torch.no_grad():
+        for k in range(2):
+            h = model.encoder.input_transform(torch.from_numpy(data.inputs["mouth"][data.recording == k]), "mouth")
+            assert torch.equal(stats["mouth"][0][k], h.median(dim=0, keepdim=True).values[0])
+            assert not torch.allclose(stats["mouth"][0][k], h.mean(0))
+        one = {r: torch.from_numpy(data.inputs[r][data.recording == 1]) for r in ROLES}
+        inputs = model.encoder.session_inputs(one, torch.from_numpy(data.neutral[data.recording == 1]))
+        assert torch.allclose(inputs["mouth"], causal_median_standardize(
+            model.encoder.input_transform(one["mouth"], "mouth"), model.encoder.session_floor))
+    ckpt = train(config, progress=False)
+    assert load_checkpoint(ckpt)[0].encoder.session_median == ("mouth",)
+    with pytest.raises(ValueError, match=r"centres mouth on the session.s median .* keeps no running median"):
+        export_checkpoint(ckpt, tmp_path / "pkg", "median")
+    with pytest.raises(ValueError, match="on its session's neutral hold .* or on its median .* not both"):
+        train(TrainConfig(synthetic=[str(syn)], out=str(tmp_path / "u"), baseline=True, session_normalization=True,
+                          session_reference=["mouth"], session_median=["mouth"]), progress=False)
+    with pytest.raises(ValueError, match="--session-median needs --session-normalization"):
+        train(TrainConfig(synthetic=[str(syn)], out=str(tmp_path / "v"), baseline=True, session_median=["mouth"]),
+              progress=False)

@@ -807,3 +807,12 @@ def test_session_bound_with_referenced_parameters_reads_them_outright():
     # Unread parameters stay at the held mean in both figures.
     blind = bound.referenced_bounds(s, held, ["gaze_yaw"], unread=["jaw_open"])
     assert blind["causal_referenced"] < bound.referenced_bounds(s, held, ["gaze_yaw"])["causal_referenced"]
+    # Centred on the running median (--median): by hand, the median of each column's values so far.
+    x = np.array([[0.0, 1.0], [4.0, 1.0], [1.0, 7.0], [2.0, 2.0]])
+    np.testing.assert_array_equal(bound.running_median(x), [[0, 1], [2, 1], [1, 1], [1.5, 1.5]])
+    median = bound.referenced_bounds(s, held, ["gaze_yaw"], centre=bound.running_median)
+    read = s - bound.running_median(s) + held
+    read[:, INDEX["gaze_yaw"]] = s[:, INDEX["gaze_yaw"]]
+    assert median["causal_referenced"] == pytest.approx(bound.r2(z, AvatarCode()(read)), rel=1e-12)
+    mean = bound.referenced_bounds(s, held, ["gaze_yaw"])
+    assert median["causal_referenced"] != pytest.approx(mean["causal_referenced"])

@@ -563,6 +563,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="centre these cameras' images on their session's neutral hold (the face at rest, looking "
                          "straight ahead) instead of its mean (needs --session-normalization and recordings with a "
                          "hold: hmdtrack simulate --neutral-hold; models/README.md, session 22)")
+    tr.add_argument("--session-median", nargs="+", metavar="CAMERA", choices=("mouth", "eye_left", "eye_right"),
+                    help="experimental: centre these cameras' training images on their session's per-pixel median "
+                         "instead of its mean (needs --session-normalization; `hmdtrack export` refuses such a "
+                         "checkpoint: the runtime keeps no running median; models/README.md, session 27)")
     tr.add_argument("--augment-input-noise", type=float, metavar="K",
                     help="augmentation: add white noise of standard deviation drawn from [0, K] to each "
                          "session-standardized input (needs --session-normalization); the decoder reconstructs the "
