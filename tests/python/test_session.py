@@ -416,3 +416,10 @@ def test_session_horizon_reaches_every_tracker_and_the_cli(tmp_path, real_record
     np.testing.assert_allclose(table[:, 1:], z, atol=1e-6)
     with pytest.raises(hmdtrack.Error, match="session_horizon must be 0"):
         hmdtrack.Tracker(str(real_recording), str(default_model), session_horizon=-1)
+    # The same refusal in a process whose first Encoder it is (ONNX Runtime's API not yet set up: the refused
+    # encoder's empty session called into it when destroyed, and the process crashed), by the command line too.
+    first = subprocess.run([sys.executable, "-m", "hmdtrack", "run", "--recording", str(real_recording), "--model",
+                            str(default_model), "--session-horizon", "-1", "--quiet"],
+                           capture_output=True, text=True, timeout=120)
+    assert first.returncode == 1, (first.returncode, first.stderr)
+    assert "session_horizon must be 0 (all frames) or positive" in first.stderr

@@ -100,7 +100,15 @@ std::string element_type_name(ONNXTensorElementDataType type) {
 
 }  // namespace
 
+/// Sets up ONNX Runtime's API before any Ort:: member exists: even an empty Ort::Session or MemoryInfo calls
+/// into the API when destroyed, so an Encoder whose constructor throws before ort_env() (a bad option)
+/// crashed the process if it was the first.
+struct OrtApiReady {
+  OrtApiReady() { detail::ort_env(); }
+};
+
 struct Encoder::Impl {
+  OrtApiReady api;  // first: constructed before, destroyed after the Ort:: members
   std::string path;
   Ort::Session session{nullptr};
   Ort::MemoryInfo memory{nullptr};
