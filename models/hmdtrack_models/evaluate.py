@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import hmdtrack
 import numpy as np
 
@@ -46,7 +48,9 @@ def evaluate(models: list[str], recording: str, int8: bool = False) -> dict:
     "int8"`) on a recording with groundtruth/z.csv, through the C++ Tracker."""
     reader = hmdtrack.RecordingReader(recording)
     if not reader.has_groundtruth("z.csv"):
-        raise hmdtrack.Error(f"{recording}: no groundtruth/z.csv to evaluate against")
+        unlisted = (Path(recording) / "groundtruth" / "z.csv").is_file()
+        raise hmdtrack.Error(f"{recording}: no groundtruth/z.csv to evaluate against" + (
+            " (the file is there, but hmdtrack.yaml's groundtruth does not list it)" if unlisted else ""))
     _, truth_t, truth = reader.read_groundtruth("z")
     rate = max(c.rate_hz for c in reader.cameras if c.role in hmdtrack.ROLES)
     out = {"recording": recording, "domain": reader.info.domain, "frames": 0, "models": []}

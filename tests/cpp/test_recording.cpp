@@ -3,6 +3,9 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include <fstream>
+#include <stdexcept>
+
 #include "hmdtrack/error.hpp"
 #include "hmdtrack/recording.hpp"
 #include "temp_dir.hpp"
@@ -143,6 +146,30 @@ TEST(Recording, WriterRefusesBadInput) {
   EXPECT_NE(error_of([&] { RecordingWriter again(tmp.path() / "rec", RecordingInfo{}); }).find("already holds a recording"), std::string::npos);
 }
 
+TEST(Recording, AWriterDestroyedByAnExceptionLeavesNoDescriptionOneLeftOpenStillCloses) {
+  TempDir tmp;
+  try {
+    RecordingWriter w(tmp.path() / "failed", RecordingInfo{});
+    w.add_camera(camera(CameraRole::mouth));
+    w.write_frame(0, 10, pattern(0).view());
+    throw std::runtime_error("the capture failed");
+  } catch (const std::runtime_error&) {
+  }
+  EXPECT_TRUE(fs::exists(tmp.path() / "failed" / "mav0" / "cam0" / "data.csv"));  // what was written stays
+  EXPECT_FALSE(fs::exists(tmp.path() / "failed" / "hmdtrack.yaml"));  // but nothing claims it whole
+  EXPECT_NE(error_of([&] { RecordingReader r(tmp.path() / "failed"); }).find("hmdtrack.yaml"), std::string::npos);
+  {
+    RecordingWriter w(tmp.path() / "open", RecordingInfo{});  // never closed: the destructor closes it
+    w.add_camera(camera(CameraRole::mouth));
+    w.write_frame(0, 10, pattern(0).view());
+  }
+  RecordingReader r(tmp.path() / "open");
+  EXPECT_EQ(r.frames(0).size(), 1u);
+  for (const auto& entry : fs::recursive_directory_iterator(tmp.path())) {  // every file written whole, renamed
+    EXPECT_EQ(entry.path().string().find(".partial"), std::string::npos) << entry.path();
+  }
+}
+
 class CorruptRecording : public ::testing::Test {
  protected:
   void SetUp() override { root = write_small_recording(tmp.path() / "rec"); }
@@ -231,6 +258,21 @@ TEST_F(CorruptRecording, YamlSyntaxErrorNamesLine) {
 TEST_F(CorruptRecording, UnknownDomain) {
   replace_in(root / "hmdtrack.yaml", "domain: synthetic", "domain: imaginary");
   EXPECT_NE(open_error().find("field 'domain': expected 'real' or 'synthetic', got 'imaginary'"), std::string::npos);
+}
+
+TEST_F(CorruptRecording, MisspelledOrTruncatedDescription) {
+  replace_in(root / "hmdtrack.yaml", "groundtruth:", "groundtruht:");  // a typo would lose the ground truth
+  std::string e = open_error();
+  EXPECT_NE(e.find("field 'groundtruht': is not a field of this file (expected format_version, domain, headset_id, "
+                   "groundtruth, metadata"), std::string::npos) << e;
+  // Cut in the middle of a key, as a file written by something else and killed half-way can be (yaml-cpp takes
+  // the last word for a key without a value).
+  std::ofstream(root / "hmdtrack.yaml", std::ios::trunc) << "format_version: 1\ndomain: real\nheadset_i";
+  e = open_error();
+  EXPECT_NE(e.find("field 'headset_i': is not a field of this file"), std::string::npos) << e;
+  std::ofstream(root / "hmdtrack.yaml", std::ios::trunc) << "format_version: 1\ndomain: real\nmetadata:\n  seed: \"1\"\n  d";
+  e = open_error();
+  EXPECT_NE(e.find("field 'metadata.d': has no value (a truncated file?)"), std::string::npos) << e;
 }
 
 TEST_F(CorruptRecording, MissingDescription) {

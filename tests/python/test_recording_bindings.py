@@ -63,6 +63,21 @@ def test_writer_errors(tmp_path):
             make_camera("nose")
 
 
+def test_a_with_block_left_by_an_exception_abandons_the_recording(tmp_path):
+    # Ctrl-C half-way through `hmdtrack simulate`
+    with pytest.raises(KeyboardInterrupt), hmdtrack.RecordingWriter(str(tmp_path / "r"), hmdtrack.RecordingInfo()) as w:
+        w.add_camera(make_camera("mouth"))
+        w.write_frame(0, 1, np.zeros((4, 6), np.uint8))
+        raise KeyboardInterrupt
+    assert (tmp_path / "r" / "mav0").is_dir() and not (tmp_path / "r" / "hmdtrack.yaml").exists()
+    with pytest.raises(ValueError, match="hmdtrack.yaml"):
+        hmdtrack.RecordingReader(str(tmp_path / "r"))
+    w = hmdtrack.RecordingWriter(str(tmp_path / "s"), hmdtrack.RecordingInfo())
+    w.abandon()
+    w.close()  # does nothing once abandoned
+    assert not (tmp_path / "s" / "hmdtrack.yaml").exists()
+
+
 def test_reader_error_is_a_value_error(tmp_path):
     with pytest.raises(ValueError, match="not a folder"):
         hmdtrack.RecordingReader(str(tmp_path / "missing"))

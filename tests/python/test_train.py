@@ -335,6 +335,19 @@ def test_eval_json_through_the_runtime(real_recording, default_model):
     assert m["nmse"] >= 0 and m["r2"] <= 1 and np.isfinite(m["per_dim_r2_median"])
 
 
+def test_eval_says_when_the_ground_truth_is_there_but_not_listed(real_recording, default_model, tmp_path):
+    from conftest import copy_tree
+
+    rec = copy_tree(real_recording, tmp_path / "rec")
+    yaml = rec / "hmdtrack.yaml"
+    yaml.write_text(yaml.read_text().replace("z.csv, ", "").replace(", z.csv", "").replace("z.csv", ""))
+    p = subprocess.run([sys.executable, "-m", "hmdtrack", "eval", "--model", str(default_model), "--recording",
+                        str(rec)], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 1
+    assert "no groundtruth/z.csv to evaluate against (the file is there, but hmdtrack.yaml's groundtruth does not " \
+           "list it)" in p.stderr, p.stderr
+
+
 def test_eval_over_several_recordings_averages_each_models_scores(real_recording, synthetic_recording,
                                                                    default_model):
     def run(*recordings):

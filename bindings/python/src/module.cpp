@@ -402,9 +402,14 @@ NB_MODULE(_core, m) {
           }, "name"_a, "columns"_a, "timestamps"_a, "values"_a)
       .def("write_transforms", &RecordingWriter::write_transforms, "name"_a, "transforms"_a,
            "Writes groundtruth/NAME.yaml: {key: 16 numbers, 4x4 row-major, metres}.")
-      .def("close", &RecordingWriter::close)
+      .def("close", &RecordingWriter::close, "Flushes everything and writes hmdtrack.yaml; further writes raise.")
+      .def("abandon", &RecordingWriter::abandon,
+           "Gives the recording up without writing hmdtrack.yaml, so that it is refused as incomplete.")
       .def("__enter__", [](RecordingWriter& w) -> RecordingWriter& { return w; }, nb::rv_policy::reference)
-      .def("__exit__", [](RecordingWriter& w, nb::handle, nb::handle, nb::handle) { w.close(); }, "exc_type"_a.none(), "exc"_a.none(), "tb"_a.none());
+      // Leaving the block by an exception (an error, Ctrl-C) abandons the recording: no hmdtrack.yaml claims it whole.
+      .def("__exit__", [](RecordingWriter& w, nb::handle exc_type, nb::handle, nb::handle) {
+             if (exc_type.is_none()) w.close(); else w.abandon();
+           }, "exc_type"_a.none(), "exc"_a.none(), "tb"_a.none());
 
   nb::class_<ModelPackage>(m, "ModelPackage", "A verified model package (docs/model-package.md).")
       .def_static("load", &ModelPackage::load, "root"_a, nb::call_guard<nb::gil_scoped_release>())

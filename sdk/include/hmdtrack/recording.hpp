@@ -103,8 +103,9 @@ class RecordingReader {
 std::optional<Timestamp> neutral_hold_end(const RecordingReader& reader);
 
 /// @brief Writes a recording. Cameras are declared first, then frames are appended in increasing
-/// timestamp order per camera; `close()` (or the destructor) finishes data.csv files. Refuses to
-/// write into a folder that already holds a recording.
+/// timestamp order per camera; `close()` (or the destructor) finishes data.csv files and writes hmdtrack.yaml.
+/// A writer destroyed by an exception abandons the recording instead (no hmdtrack.yaml: it is refused as
+/// incomplete). Refuses to write into a folder that already holds a recording.
 class RecordingWriter {
  public:
   RecordingWriter(const std::filesystem::path& root, RecordingInfo info);

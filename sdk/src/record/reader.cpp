@@ -32,6 +32,7 @@ RecordingInfo parse_recording_info(const fs::path& file) {
     f.fail("format_version", "this hmdtrack reads version " + std::to_string(detail::kRecordingFormatVersion) +
                                  ", the file has " + std::to_string(info.format_version));
   }
+  f.only({"format_version", "domain", "headset_id", "groundtruth", "metadata"});
   info.domain = f.string("domain");
   if (info.domain != "real" && info.domain != "synthetic") f.fail("domain", "expected 'real' or 'synthetic', got '" + info.domain + "'");
   info.headset_id = f.optional_string("headset_id").value_or("");

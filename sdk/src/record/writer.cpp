@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <charconv>
+#include <exception>
 #include <fstream>
 #include <optional>
 
@@ -18,11 +19,22 @@ namespace fs = std::filesystem;
 namespace hmdtrack {
 namespace {
 
+// Whole or not at all: the text goes to a file beside `path`, renamed over it once written (rename(2) is atomic),
+// so that a writer killed half-way never leaves a truncated hmdtrack.yaml that a reader would take for a whole one.
 void write_text(const fs::path& path, const std::string& text) {
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  fs::path partial = path;
+  partial += ".partial";
+  std::ofstream out(partial, std::ios::binary | std::ios::trunc);
   out << text;
   out.close();
-  if (!out) throw Error(path.string() + ": cannot write");
+  if (!out) {
+    std::error_code ignored;
+    fs::remove(partial, ignored);
+    throw Error(path.string() + ": cannot write");
+  }
+  std::error_code ec;
+  fs::rename(partial, path, ec);
+  if (ec) throw Error(path.string() + ": cannot write (" + ec.message() + ")");
 }
 
 std::string shortest(double v) {
@@ -85,6 +97,7 @@ struct RecordingWriter::Impl {
   fs::path root;
   RecordingInfo info;
   std::vector<Camera> cameras;
+  int exceptions_in_flight = std::uncaught_exceptions();  // at construction: more at destruction = unwinding
   // zlib level 1 with run-length matching: for noisy camera images this is both the fastest and
   // about the smallest of the settings (measured: 4 ms and 81 KB for a 400x400 IR frame, against
   // 14 ms and 88 KB at level 6, docs/performance.md).
@@ -114,6 +127,10 @@ RecordingWriter::RecordingWriter(const fs::path& root, RecordingInfo info) : imp
 }
 
 RecordingWriter::~RecordingWriter() {
+  if (impl_ && std::uncaught_exceptions() > impl_->exceptions_in_flight) {
+    abandon();  // destroyed by an exception: the recording is not whole, and no hmdtrack.yaml says it is
+    return;
+  }
   try {
     close();
   } catch (...) {

@@ -124,10 +124,26 @@ std::vector<std::pair<std::string, std::string>> Fields::scalar_map(const std::s
   if (!n.IsMap()) fail(key, "expected a map");
   std::vector<std::pair<std::string, std::string>> out;
   for (const auto& kv : n) {
-    if (!kv.first.IsScalar() || !kv.second.IsScalar()) fail(key, "expected only scalar values");
+    if (!kv.first.IsScalar()) fail(key, "expected only scalar keys");
+    if (!kv.second.IsScalar()) {
+      fail(key + "." + kv.first.Scalar(), kv.second.IsNull() ? "has no value (a truncated file?)" : "expected a scalar value");
+    }
     out.emplace_back(kv.first.Scalar(), kv.second.Scalar());
   }
   return out;
+}
+
+void Fields::only(std::initializer_list<const char*> keys) const {
+  if (!node_.IsMap()) return;
+  for (const auto& kv : node_) {
+    const std::string key = kv.first.IsScalar() ? kv.first.Scalar() : std::string("(not a name)");
+    bool known = false;
+    for (const char* k : keys) known = known || key == k;
+    if (known) continue;
+    std::string expected;
+    for (const char* k : keys) expected += (expected.empty() ? "" : ", ") + std::string(k);
+    fail(key, "is not a field of this file (expected " + expected + "; a misspelling, or a truncated file?)");
+  }
 }
 
 }  // namespace hmdtrack::detail

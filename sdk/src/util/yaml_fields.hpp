@@ -4,6 +4,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <initializer_list>
 #include <optional>
 #include <string>
 #include <vector>
@@ -32,6 +33,8 @@ class Fields {
   /// Scalar fields of a map, as strings (nested maps and lists are refused).
   std::vector<std::pair<std::string, std::string>> scalar_map(const std::string& key) const;
 
+  /// Refuses a field that is none of `keys`, naming it and the fields expected.
+  void only(std::initializer_list<const char*> keys) const;
   [[noreturn]] void fail(const std::string& key, const std::string& message) const;
   const YAML::Node& node() const { return node_; }
   const std::string& source() const { return source_; }
