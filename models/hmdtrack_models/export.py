@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import shutil
 import sys
 from pathlib import Path
 
@@ -230,8 +231,28 @@ def input_transform_nodes(model) -> list[str]:
 def write_package(out: Path, encoder: HeadsetEncoder, A: np.ndarray, b: np.ndarray, *, name: str,
                   trained: bool, description: str, int8_calibration: Path | None = None) -> Path:
     """Writes a complete package (with an int8 encoder beside the float one when given a real
-    recording to calibrate it on) and checks it with the C++ loader."""
-    out.mkdir(parents=True, exist_ok=False)
+    recording to calibrate it on) and checks it with the C++ loader. Whole or not at all: the package is
+    made in a folder beside `out` and renamed to it once checked, so that a refused calibration recording or
+    an interrupted export leaves nothing at `out`."""
+    out = Path(out)
+    if out.exists():
+        raise FileExistsError(f"{out}: already exists; refusing to overwrite it (give another --out)")
+    partial = out.with_name(out.name + ".partial")
+    shutil.rmtree(partial, ignore_errors=True)  # what an export killed before its cleanup left
+    out.parent.mkdir(parents=True, exist_ok=True)
+    partial.mkdir()
+    try:
+        _write_package(partial, encoder, A, b, name=name, trained=trained, description=description,
+                       int8_calibration=int8_calibration)
+        partial.rename(out)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    return out
+
+
+def _write_package(out: Path, encoder: HeadsetEncoder, A: np.ndarray, b: np.ndarray, *, name: str,
+                   trained: bool, description: str, int8_calibration: Path | None) -> None:
     export_onnx(encoder, out / package.ENCODER_FILE)
     package.write_regressor(out, A, b)
     inputs = [{"role": r, "name": r, "height": encoder.input_sizes[r][0], "width": encoder.input_sizes[r][1],
@@ -250,7 +271,6 @@ def write_package(out: Path, encoder: HeadsetEncoder, A: np.ndarray, b: np.ndarr
     import hmdtrack  # the C++ loader is the one validator of packages
 
     hmdtrack.ModelPackage.load(str(out))
-    return out
 
 
 def untrained(seed: int, input_size: int, base_width: int, kernel_size: int, z_dim: int = 256):

@@ -144,6 +144,13 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
         raise ValueError("train: give at least one --synthetic recording (z is learned from them)")
     if not config.real and not config.baseline:
         raise ValueError("train: the tracking VAE needs --real recordings too (or train the --baseline)")
+    if config.baseline and config.real and not config.labelled_real:
+        raise ValueError("train: the --baseline trains on --synthetic recordings alone; drop --real (its frames "
+                         "would not be used)")
+    for name, value, least in (("steps", config.steps, 1), ("batch", config.batch, 1),
+                               ("checkpoint-every", config.checkpoint_every, 1)):
+        if value < least:
+            raise ValueError(f"train: --{name} must be at least {least}, got {value}")
     if not config.baseline and config.real_batch and not 0 < config.real_batch < config.batch:
         raise ValueError(f"train: --real-batch must be from 1 to {config.batch - 1} (a batch of {config.batch} with "
                          f"synthetic frames in it), got {config.real_batch}")
@@ -247,6 +254,14 @@ def _train(config: TrainConfig, resume: bool, progress: bool, rank: int, world: 
     else:
         data = load_recordings([*config.synthetic, *([] if config.baseline else config.real)], config.inputs(),
                                config.z_dim)
+    if rank == 0 and not config.labelled_real:
+        # Each recording's own domain decides what it is in training; say where it contradicts the option.
+        for flag, paths, domain in (("--synthetic", config.synthetic, False), ("--real", config.real, True)):
+            for k, path in enumerate(data.recordings):
+                if path in map(str, paths) and len(data.real[data.recording == k]) and \
+                        bool(data.real[data.recording == k][0]) != domain:
+                    print(f"hmdtrack train: warning: {path} was given as {flag} but its hmdtrack.yaml says domain "
+                          f"{'real' if not domain else 'synthetic'}; it trains as that", file=sys.stderr)
     syn_idx = np.nonzero(~data.real & np.isfinite(data.z).all(axis=1))[0]
     real_idx = np.nonzero(data.real)[0]
     if len(syn_idx) == 0:
@@ -258,6 +273,8 @@ def _train(config: TrainConfig, resume: bool, progress: bool, rank: int, world: 
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     step = 0
     ckpt_path = out / CHECKPOINT
+    if resume and not ckpt_path.exists() and rank == 0 and progress:
+        print(f"hmdtrack train: no {ckpt_path} to resume: training from step 0", file=sys.stderr)
     if resume and ckpt_path.exists():  # the measured statistics come back with the checkpoint's buffers
         state = torch.load(ckpt_path, map_location=device)
         model.load_state_dict(state["model"])
@@ -525,7 +542,23 @@ def _save(path: Path, model, optimizer, step, config):
 
 
 def load_checkpoint(path: str | Path) -> tuple[TrackingVAE, TrainConfig, int]:
-    state = torch.load(path, map_location="cpu")
+    """The model, its training configuration and step of a checkpoint `hmdtrack train` wrote (a run's folder
+    stands for its checkpoint.pt)."""
+    path = Path(path)
+    if path.is_dir():
+        if (path / "manifest.json").is_file():
+            raise FileNotFoundError(f"{path}: a model package, not a training checkpoint (a package keeps the "
+                                    f"encoder and A only; give the training run's checkpoint.pt)")
+        path = path / "checkpoint.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such training checkpoint (hmdtrack train writes OUT/checkpoint.pt)")
+    try:
+        state = torch.load(path, map_location="cpu")
+    except Exception as e:  # torch.load's errors say little of what the file is
+        raise ValueError(f"{path}: not a training checkpoint ({type(e).__name__}: {e})") from e
+    if not isinstance(state, dict) or not {"config", "model", "step"} <= set(state):
+        raise ValueError(f"{path}: not a training checkpoint (expected the config, model and step hmdtrack train "
+                         f"writes)")
     config = TrainConfig(**state["config"])
     model = build_model(config)
     model.load_state_dict(state["model"])

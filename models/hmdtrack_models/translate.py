@@ -28,6 +28,11 @@ def translate(checkpoint: str | Path, recording: str | Path, out: str | Path, fr
     """Writes a grid: per frame, a row of the three inputs, then their reconstruction in their own
     modality, then their translation into the other modality. With the encoder's log high-pass the
     rows show images as the encoder sees them (log high-passed), the input row's too."""
+    if frames < 1:
+        raise ValueError(f"translate: --frames must be at least 1, got {frames}")
+    out = Path(out)
+    if not out.parent.is_dir():
+        raise hmdtrack.Error(f"{out}: cannot write the image: no folder {out.parent}")
     model, config, _ = load_checkpoint(checkpoint)
     if config.baseline:
         raise hmdtrack.Error(f"{checkpoint}: the synthetic-only baseline has no decoder to translate with")
@@ -75,7 +80,6 @@ def translate(checkpoint: str | Path, recording: str | Path, out: str | Path, fr
     legend = np.full((18 * len(labels), grid.shape[1]), 255, np.uint8)
     for k, text in enumerate(labels):
         cv2.putText(legend, f"row {k + 1}: {text}", (4, 13 + 18 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.4, 0, 1)
-    out = Path(out)
     if not cv2.imwrite(str(out), np.vstack([legend, grid])):
         raise hmdtrack.Error(f"{out}: cannot write the image (is the extension .png?)")
     return out

@@ -381,8 +381,9 @@ def test_ddp_with_two_cpu_processes(tmp_path, real_recording, synthetic_recordin
     # --redirects/--tee 1: torch 1.13's torchrun cannot parse its own default "0" on Python 3.11 (train.py).
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--redirects", "1", "--tee", "1",
            "--master_addr", "127.0.0.1",
-           "--master_port", str(free_port()), "-m", "hmdtrack", "train", "--real", str(real_recording),
-           "--synthetic", str(synthetic_recording), "--out", str(out), "--steps", "3", "--batch", "4",
+           "--master_port", str(free_port()), "-m", "hmdtrack", "train",
+           *([] if mode else ["--real", str(real_recording)]), "--synthetic", str(synthetic_recording),
+           "--out", str(out), "--steps", "3", "--batch", "4",
            "--input-size", "32", "--base-width", "4", "--decoder-width", "8", "--threads", "1", "--quiet", *mode]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]
@@ -829,3 +830,49 @@ def test_session_bound_with_referenced_parameters_reads_them_outright():
     assert median["causal_referenced"] == pytest.approx(bound.r2(z, AvatarCode()(read)), rel=1e-12)
     mean = bound.referenced_bounds(s, held, ["gaze_yaw"])
     assert median["causal_referenced"] != pytest.approx(mean["causal_referenced"])
+
+
+def test_bad_training_and_export_arguments_are_refused_by_name_and_leave_nothing(tmp_path, real_recording,
+                                                                                 synthetic_recording):
+    def cli(*args):
+        p = subprocess.run([sys.executable, "-m", "hmdtrack", *map(str, args)], capture_output=True, text=True,
+                           timeout=120)
+        assert "Traceback" not in p.stderr, p.stderr
+        return p.returncode, p.stderr
+
+    for kw, message in (({"steps": 0}, "--steps must be at least 1, got 0"),
+                        ({"batch": 0}, "--batch must be at least 1, got 0"),
+                        ({"baseline": True}, "the --baseline trains on --synthetic recordings alone; drop --real")):
+        with pytest.raises(ValueError, match=message):
+            train(config(tmp_path, real_recording, synthetic_recording, **kw), progress=False)
+    assert not (tmp_path / "t").exists()
+    # Each recording's own domain decides; a contradicting option is said, not silently swapped.
+    rc, err = cli("train", "--real", synthetic_recording, "--synthetic", real_recording, synthetic_recording,
+                  "--out", tmp_path / "swap", "--steps", "1", "--batch", "4", "--input-size", "32", "--base-width",
+                  "4", "--decoder-width", "8", "--threads", "1", "--resume")
+    assert rc == 0, err
+    assert f"{real_recording} was given as --synthetic but its hmdtrack.yaml says domain real" in err
+    assert f"{synthetic_recording} was given as --real but its hmdtrack.yaml says domain synthetic" in err
+    assert f"no {tmp_path / 'swap' / 'checkpoint.pt'} to resume: training from step 0" in err
+    ckpt = tmp_path / "swap" / "checkpoint.pt"
+    # What is not a checkpoint, or a package given for one, is named (the command line printed tracebacks).
+    assert cli("export", tmp_path / "nope.pt", "--out", tmp_path / "x") == (
+        1, f"hmdtrack export: error: {tmp_path / 'nope.pt'}: no such training checkpoint (hmdtrack train writes "
+           f"OUT/checkpoint.pt)\n")
+    rc, err = cli("export", real_recording / "hmdtrack.yaml", "--out", tmp_path / "x")
+    assert rc == 1 and "hmdtrack.yaml: not a training checkpoint (" in err
+    rc, err = cli("translate", "--model", "models/default", "--recording", real_recording, "--out", tmp_path / "g.png")
+    assert rc == 1 and "models/default: a model package, not a training checkpoint" in err
+    rc, err = cli("translate", "--model", tmp_path / "swap", "--recording", real_recording, "--out",
+                  tmp_path / "none" / "g.png")  # a run's folder stands for its checkpoint
+    assert rc == 1 and f"no folder {tmp_path / 'none'}" in err
+    rc, err = cli("translate", "--model", ckpt, "--recording", real_recording, "--out", tmp_path / "g.png", "--frames",
+                  "0")
+    assert rc == 1 and "--frames must be at least 1, got 0" in err
+    # An export refused half-way (a synthetic calibration recording for --int8) leaves no package behind.
+    rc, err = cli("export", ckpt, "--out", tmp_path / "p8", "--int8", "--calibration-recording", synthetic_recording)
+    assert rc == 1 and "real" in err, err
+    assert not (tmp_path / "p8").exists() and not (tmp_path / "p8.partial").exists()
+    assert cli("export", ckpt, "--out", tmp_path / "p")[0] == 0
+    rc, err = cli("export", ckpt, "--out", tmp_path / "p")
+    assert rc == 1 and f"{tmp_path / 'p'}: already exists; refusing to overwrite it" in err

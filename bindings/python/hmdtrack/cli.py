@@ -690,18 +690,18 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return args.func(args)
-    except Error as e:
-        print(f"hmdtrack {args.command}: error: {e}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f"hmdtrack {args.command}: interrupted", file=sys.stderr)
-        return 130
     except BrokenPipeError:
         # The reader of stdout went away (`hmdtrack run ... | head`): stop quietly, as a pipeline's tool does.
         # Python's docs (signal, "Note on SIGPIPE"): stdout pointed at devnull so that its flush at exit
         # does not raise again; 128 + SIGPIPE, the shell's code for it.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
+    except (Error, ValueError, OSError) as e:  # bad input, a file that is not there or not what it should be
+        print(f"hmdtrack {args.command}: error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"hmdtrack {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
