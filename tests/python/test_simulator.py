@@ -287,3 +287,16 @@ def test_images_look_like_the_figure(tmp_path):
     img = r.read_image(1, 0)
     assert (img > 20).mean() > 0.35  # the top of an eye camera's view is the dark headset beyond the brow
     assert cv2.Laplacian(img.astype(np.float32), cv2.CV_32F).std() > 1.0
+
+
+def test_bad_sessions_are_refused_before_anything_is_written(tmp_path):
+    (tmp_path / "file").write_text("not a folder")
+    for bad, message in (({"identity": -1}, r"--identity must be 0 or more, got -1"),
+                         ({"rig": 2, "rig_width": 0, "rig_height": 0}, r"--rig-size must be within 16x16"),
+                         ({"rig": 2, "rig_width": 8, "rig_height": 8}, r"--rig-size must be within 16x16"),
+                         ({"workers": -1}, r"--workers must be 0 \(one per CPU\) or more"),
+                         ({"out": tmp_path / "file"}, r"is a file, not a folder")):
+        config = small(tmp_path, "bad", **bad)
+        with pytest.raises(ValueError, match=message):
+            simulate(config)
+    assert not (tmp_path / "bad").exists()

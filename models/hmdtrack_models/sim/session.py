@@ -71,6 +71,14 @@ class SessionConfig:
             raise ValueError("--slip-mm and --slip-deg must not be negative")
         if not 0 <= self.rig <= 40:
             raise ValueError("--rig must be within 0..40 cameras")
+        if self.rig and not (16 <= self.rig_width <= 4096 and 16 <= self.rig_height <= 4096):
+            raise ValueError(f"--rig-size must be within 16x16..4096x4096, got {self.rig_width}x{self.rig_height}")
+        if self.identity < 0:
+            raise ValueError(f"--identity must be 0 or more, got {self.identity}")
+        if self.workers < 0:
+            raise ValueError(f"--workers must be 0 (one per CPU) or more, got {self.workers}")
+        if Path(self.out).exists() and not Path(self.out).is_dir():
+            raise ValueError(f"--out {self.out}: is a file, not a folder for the recording")
         if self.calibration_board and self.rig < 1:
             raise ValueError("--calibration-board needs capture-rig cameras (--rig N)")
         unknown = sorted(set(self.headset_light) - set(ROLES))
