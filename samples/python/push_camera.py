@@ -38,11 +38,18 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", required=True, help="model package folder")
     ap.add_argument("--recording", required=True, help="a recording standing in for the cameras")
-    ap.add_argument("--neutral-hold", type=float, default=1.0, metavar="SECONDS",
-                    help="the wearer's neutral hold at the start, for a model with a session reference")
+    ap.add_argument("--neutral-hold", type=float, metavar="SECONDS",
+                    help="the wearer's neutral hold at the start, for a model with a session reference (default: the "
+                         "recording's own hold, which live cameras would not have; 1 s for a recording without one)")
     args = ap.parse_args()
 
     reader = hmdtrack.RecordingReader(args.recording)
+    if args.neutral_hold is None:  # the stand-in's wearer held a neutral face this long (hmdtrack.yaml's metadata)
+        # The hold is timed from the first headset frame, which is no earlier than every camera's first frame
+        # (and within the cameras' skew of it; the recording's hold ends half a frame period after its last frame).
+        first = max(int(reader.timestamps(reader.camera_for_role(r))[0]) for r in hmdtrack.ROLES)
+        end = reader.neutral_hold_end
+        args.neutral_hold = (end - first) / 1e9 if end is not None else 1.0
     # What the cameras deliver: role, size and rate (gray8 frames here: uint8 arrays; uint16 ones are gray16).
     cameras = [{"role": c.role, "width": str(c.width), "height": str(c.height), "rate_hz": str(c.rate_hz)}
                for c in reader.cameras if c.role in hmdtrack.ROLES]

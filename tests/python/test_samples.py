@@ -36,6 +36,12 @@ def test_pushed_camera_frames_track_as_the_replay_tracker(real_recording, defaul
                                atol=1e-6)
     assert run.stderr.startswith("hold a neutral face for") and "neutral hold done" in run.stderr
     assert "headset frames out: 52" in run.stderr
+    # Without --neutral-hold it takes the recording's own hold: the same frames held, the same z.
+    plain = subprocess.run([sys.executable, str(REPO / "samples" / "python" / "push_camera.py"), "--model",
+                            str(default_model), "--recording", str(real_recording)],
+                           capture_output=True, text=True, timeout=120)
+    assert plain.returncode == 0, plain.stderr
+    assert plain.stdout == run.stdout
 
 
 def _sample(name):
