@@ -16,7 +16,7 @@ from .errors import CalibrationError
 
 def add_parser(sub) -> None:
     cal = sub.add_parser("calibrate", help="headset camera intrinsics and extrinsics (docs/calibration.md)")
-    csub = cal.add_subparsers(dest="calibrate_command", required=True)
+    csub = cal.add_subparsers(dest="calibrate_command", required=True, metavar="STEP")
 
     intr = csub.add_parser("intrinsics", help="one camera's intrinsics and distortion from board views")
     src = intr.add_mutually_exclusive_group(required=True)
@@ -50,17 +50,17 @@ def add_parser(sub) -> None:
     ext.set_defaults(func=_guarded(_extrinsics))
 
     imp = csub.add_parser("import-rig", help="convert a Kalibr camchain into the hmdtrack-rig format")
-    imp.add_argument("camchain", type=Path)
+    imp.add_argument("camchain", type=Path, help="Kalibr's camchain YAML of the rig cameras")
     imp.add_argument("--rename", action="append", default=[], metavar="KALIBR=FOLDER",
                      help="name a Kalibr camera after the recording's folder, e.g. cam0=cam3")
-    imp.add_argument("--out", type=Path, required=True)
+    imp.add_argument("--out", type=Path, required=True, help="the hmdtrack-rig YAML to write")
     imp.set_defaults(func=_guarded(_import_rig))
 
     rep = csub.add_parser("report", help="residuals, coverage and poses of a headset calibration on a recording")
-    rep.add_argument("--recording", type=Path, required=True)
+    rep.add_argument("--recording", type=Path, required=True, help="rig and headset cameras in one recording")
     rep.add_argument("--calibration", type=Path, required=True, help="headset calibration file")
-    rep.add_argument("--rig", type=Path)
-    rep.add_argument("--head-pose", type=Path)
+    rep.add_argument("--rig", type=Path, help="rig calibration (as for extrinsics); default: the recording's")
+    rep.add_argument("--head-pose", type=Path, help="tracked head pose table; default: groundtruth/head_pose.csv")
     rep.add_argument("--board", help="board spec")
     rep.add_argument("--out", type=Path, required=True, help="report folder (index.html and PNGs)")
     rep.set_defaults(func=_guarded(_report))
@@ -69,8 +69,8 @@ def add_parser(sub) -> None:
     ren.add_argument("--recording", type=Path, required=True, help="a face session with rig cameras")
     ren.add_argument("--calibration", type=Path, required=True, help="headset calibration file")
     ren.add_argument("--mesh", type=Path, help="tracked mesh folder (default: the recording's groundtruth/mesh)")
-    ren.add_argument("--rig", type=Path)
-    ren.add_argument("--head-pose", type=Path)
+    ren.add_argument("--rig", type=Path, help="rig calibration (as for extrinsics); default: the recording's")
+    ren.add_argument("--head-pose", type=Path, help="tracked head pose table; default: groundtruth/head_pose.csv")
     ren.add_argument("--out", type=Path, required=True, help="the synthetic recording to write")
     ren.add_argument("--overlay", type=Path, help="write edge overlays on the real frames (PNG) to this folder")
     ren.add_argument("--frames", type=int, default=0, help="at most this many instants (0: all)")

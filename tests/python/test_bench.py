@@ -34,6 +34,13 @@ def test_flop_count_of_the_default_encoder(default_model):
                                                                                rel=1e-9)
 
 
+def test_bench_report_for_a_reader_is_a_line_per_figure():
+    from hmdtrack.bench import _lines
+
+    report = {"machine": {"cpus": 2}, "fps_deterministic": 3009.12345, "paper_size": {"int8": {"latency_ms_p99": 63.0}}}
+    assert _lines(report) == ["machine.cpus: 2", "fps_deterministic: 3009", "paper_size.int8.latency_ms_p99: 63"]
+
+
 def test_bench_prints_one_json_object(real_recording, default_model):
     p = subprocess.run([sys.executable, "-m", "hmdtrack", "bench", "--json", "--seconds", "0.3", "--no-paper-size",
                         "--model", str(default_model), "--recording", str(real_recording)],

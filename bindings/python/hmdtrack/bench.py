@@ -261,6 +261,21 @@ def bench_main(args) -> int:
     if args.json:
         print(json.dumps(report))
     else:
-        print(json.dumps(report, indent=2))
+        for line in _lines(report):
+            print(line)
     return 0
+
+
+def _lines(report: dict, prefix: str = "") -> list[str]:
+    """The report for a reader: one `figure: value` line per number, nested figures by dotted name."""
+    out = []
+    for key, value in report.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out += _lines(value, name + ".")
+        elif isinstance(value, float):
+            out.append(f"{name}: {value:.4g}")
+        else:
+            out.append(f"{name}: {value}")
+    return out
 

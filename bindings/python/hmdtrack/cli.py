@@ -1,5 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The ``hmdtrack`` command line: thin wrappers over the C++ core (ARCHITECTURE.md, "One command line")."""
+"""hmdtrack: headset face tracking (Lombardi et al. 2018, §5.1) — replay and live tracking, recording, the headset
+simulator, training, export and evaluation of the encoder, and the headset calibration. Each command wraps the C++
+core; `hmdtrack COMMAND --help` says more, README.md and docs/ the rest."""
 
 from __future__ import annotations
 
@@ -422,7 +424,8 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hmdtrack", description=__doc__)
+    parser = argparse.ArgumentParser(prog="hmdtrack", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="store_true", help="print hmdtrack and ONNX Runtime versions")
     sub = parser.add_subparsers(dest="command")
 
@@ -432,8 +435,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="live V4L2 cameras instead, e.g. mouth=/dev/video0 eye_left=/dev/video2 "
                           "eye_right=/dev/video4")
     run.add_argument("--v4l2-size", default="400x400", help="V4L2 capture size WIDTHxHEIGHT")
-    run.add_argument("--v4l2-format", default="gray8", choices=("gray8", "gray16", "yuyv"))
-    run.add_argument("--v4l2-fps", type=float, default=90.0)
+    run.add_argument("--v4l2-format", default="gray8", choices=("gray8", "gray16", "yuyv"),
+                     help="--v4l2: the cameras' pixel format (yuyv: its Y plane is tracked)")
+    run.add_argument("--v4l2-fps", type=float, default=90.0, help="--v4l2: the frame rate asked of the cameras")
     run.add_argument("--model", type=Path, required=True, help="model package folder (docs/model-package.md)")
     run.add_argument("--out", type=Path, help="write '#timestamp [ns],z0..' rows to this CSV file")
     run.add_argument("--threads", type=int, default=0, help="ONNX Runtime intra-op threads (0: its default)")
@@ -465,13 +469,13 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", type=Path, required=True, help="recording folder to create")
     sim.add_argument("--domain", choices=("real", "synthetic"), default="real",
                      help="real: headset IR cameras; synthetic: rendered from the capture rig (paper §5.1)")
-    sim.add_argument("--frames", type=int, default=900)
+    sim.add_argument("--frames", type=int, default=900, help="frames per camera (default 900)")
     sim.add_argument("--seed", type=int, default=0, help="expression sequence, slip, noise and artifacts")
     sim.add_argument("--identity", type=int, default=0, help="which simulated person")
     sim.add_argument("--slip-mm", type=float, default=2.0, help="largest headset slip, translation")
     sim.add_argument("--slip-deg", type=float, default=1.0, help="largest headset slip, rotation")
     sim.add_argument("--drop-rate", type=float, help="fraction of frames lost per camera (default 0.002 real)")
-    sim.add_argument("--fps", type=float, default=90.0)
+    sim.add_argument("--fps", type=float, default=90.0, help="the cameras' frame rate (default 90)")
     sim.add_argument("--size", default="400x400", help="camera resolution WIDTHxHEIGHT")
     sim.add_argument("--clean", action="store_true", help="no capture artifacts (jitter, offset, drops, flicker)")
     sim.add_argument("--headset-light", nargs="+", default=[], metavar="CAMERA",
@@ -496,29 +500,34 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--synthetic", type=Path, nargs="+", default=[],
                     help="synthetic recordings with z.csv (required but for --labelled-real)")
     tr.add_argument("--out", type=Path, required=True, help="training folder: checkpoint.pt, metrics.csv")
-    tr.add_argument("--steps", type=int)
-    tr.add_argument("--batch", type=int)
+    tr.add_argument("--steps", type=int, help="optimizer steps (default 1000)")
+    tr.add_argument("--batch", type=int, help="headset frames per step (default 16)")
     tr.add_argument("--real-batch", type=int, metavar="N",
                     help="the tracking VAE's real frames in each batch of --batch (default half; the rest synthetic)")
-    tr.add_argument("--lr", type=float)
+    tr.add_argument("--lr", type=float, help="Adam's learning rate (default 2e-4)")
     tr.add_argument("--lr-schedule", choices=("constant", "cosine"),
                     help="constant (the default) or decayed along half a cosine to 0 at the last step")
     tr.add_argument("--clip-grad-norm", type=float, metavar="X",
                     help="scale each step's gradients down to total L2 norm X where above it (default 0: never)")
-    tr.add_argument("--seed", type=int)
+    tr.add_argument("--seed", type=int, help="initialization, batches, augmentation and noise: a run is "
+                    "reproducible for its seed, data, machine and thread counts (default 0)")
     tr.add_argument("--input-size", type=int, help="encoder input side in pixels (default 64)")
     tr.add_argument("--eye-input-size", type=int, metavar="N",
                     help="the eye cameras' input side in pixels (default: --input-size; models/README.md)")
-    tr.add_argument("--base-width", type=int)
-    tr.add_argument("--kernel-size", type=int)
-    tr.add_argument("--decoder-width", type=int)
+    tr.add_argument("--base-width", type=int, help="channels of the encoder's first convolution (default 16; the "
+                    "paper's 64)")
+    tr.add_argument("--kernel-size", type=int, help="the encoder's convolution kernel (default 3; the paper's 4 "
+                    "needs 256-pixel inputs)")
+    tr.add_argument("--decoder-width", type=int, help="channels of the decoder's first transposed convolution "
+                    "(default 64; the paper's 512)")
     tr.add_argument("--decoder-start", type=int, metavar="S",
                     help="the decoder's fully connected layer gives an S×S map (the paper's 1: 1×1; models/README.md)")
     tr.add_argument("--decoder-pool", type=int, metavar="F",
                     help="the decoder reconstructs its target averaged over F×F pixel blocks (1: off; "
                          "models/README.md)")
-    tr.add_argument("--device", choices=("cpu", "cuda"))
-    tr.add_argument("--checkpoint-every", type=int)
+    tr.add_argument("--device", choices=("cpu", "cuda"), help="where to train (default cpu)")
+    tr.add_argument("--checkpoint-every", type=int, metavar="N",
+                    help="write checkpoint.pt every N steps and at the end (default 200)")
     tr.add_argument("--lambda-a", type=float,
                     help="weight of eq. 9's A term (the paper's 0.1; models/README.md: why the default uses more)")
     tr.add_argument("--lambda-y", type=float, help="weight of eq. 9's KL term (the paper's 0.1)")
@@ -626,8 +635,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     be = sub.add_parser("bench", help="rate, latency, overhead vs bare ONNX Runtime and a Python peer; paper-size "
                                       "encoder (docs/performance.md)")
-    be.add_argument("--model", type=Path, default=Path("models/default"))
-    be.add_argument("--recording", type=Path, default=Path("tests/fixtures/sim-real"))
+    be.add_argument("--model", type=Path, default=Path("models/default"), help="the package to measure")
+    be.add_argument("--recording", type=Path, default=Path("tests/fixtures/sim-real"), help="the recording replayed")
     be.add_argument("--threads", type=int, default=0,
                     help="ONNX Runtime intra-op threads for --model (0: one CPU fewer than there are, at least one)")
     be.add_argument("--paper-threads", type=int, default=0,
@@ -636,7 +645,7 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--seconds", type=float, default=4.0, help="measuring time per figure")
     be.add_argument("--speed", type=float, default=1.0, help="real-time replay speed factor")
     be.add_argument("--no-paper-size", action="store_true", help="skip the paper-size encoder (needs PyTorch)")
-    be.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    be.add_argument("--json", action="store_true", help="one JSON object on stdout (default: a line per figure)")
     be.set_defaults(func=_bench)
 
     tl = sub.add_parser("translate", help="decode headset frames as the other modality (paper Fig. 11)")
@@ -648,14 +657,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     export = sub.add_parser("export", help="write a model package from an encoder (needs PyTorch)")
     export.add_argument("checkpoint", nargs="?", type=Path,
-                        help="training checkpoint (the training issue); omit with --init-seed")
+                        help="a training checkpoint (hmdtrack train's OUT/checkpoint.pt); omit with --init-seed")
     export.add_argument("--out", type=Path, required=True, help="package folder to create")
     export.add_argument("--init-seed", type=int,
                         help="export a freshly initialized, untrained encoder with this seed")
     export.add_argument("--input-size", type=int, default=64, help="encoder input side in pixels (untrained)")
     export.add_argument("--base-width", type=int, default=16, help="channels of the first conv layer (untrained)")
     export.add_argument("--kernel-size", type=int, default=3, help="conv kernel size (untrained)")
-    export.add_argument("--name", default="default")
+    export.add_argument("--name", default="default", help="the package's name in its manifest")
     export.add_argument("--int8", action="store_true",
                         help="also write a statically quantized encoder (QDQ, 7-bit int8 weights per channel)")
     export.add_argument("--calibration-recording", type=Path,
