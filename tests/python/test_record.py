@@ -38,6 +38,14 @@ def test_a_recorded_replay_is_the_recording_again_and_tracks_the_same(tmp_path, 
         np.testing.assert_array_equal(copy.timestamps(b), original.timestamps(a))
         for k in (0, len(original.timestamps(a)) // 2, len(original.timestamps(a)) - 1):
             np.testing.assert_array_equal(copy.read_image(b, k), original.read_image(a, k))
+    for a, b in zip(original.cameras, copy.cameras):  # the cameras as they were described
+        assert (a.role, a.width, a.height, a.rate_hz) == (b.role, b.width, b.height, b.rate_hz)
+        assert list(b.intrinsics) == list(a.intrinsics) and any(a.intrinsics)
+        assert list(b.distortion) == list(a.distortion) and list(b.T_BS) == list(a.T_BS)
+    plain = tmp_path / "plain"  # without --headset-id the original's id carries over, and its domain
+    assert hmdtrack_cli("record", "--recording", str(real_recording), "--out", str(plain), "--quiet").returncode == 0
+    kept = hmdtrack.RecordingReader(str(plain)).info
+    assert (kept.headset_id, kept.domain) == (original.info.headset_id, original.info.domain) != ("", "")
     # The tracker cannot tell them apart.
     z0 = [r.z for r in hmdtrack.Tracker(str(real_recording), str(default_model))]
     z1 = [r.z for r in hmdtrack.Tracker(str(out), str(default_model))]

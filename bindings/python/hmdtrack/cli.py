@@ -275,8 +275,10 @@ def _record(args: argparse.Namespace) -> int:
     feeder = pipeline = None
     try:
         if args.recording is not None:
+            # The original's domain, headset id and cameras' calibration carry over unless given.
             recorder = Recorder.replay(str(args.recording), str(args.out), realtime=args.realtime,
-                                       metadata={"recorded_from": f"replay of {args.recording}"}, **common)
+                                       metadata={"recorded_from": f"replay of {args.recording}"},
+                                       **{**common, "domain": None, "headset_id": args.headset_id or None})
         elif args.v4l2:
             cameras = _v4l2_cameras(args, "record")
             if cameras is None:

@@ -296,6 +296,24 @@ static RecorderOptions recorder_options(std::size_t buffers, bool lossless, std:
   return o;
 }
 
+// A recording's headset cameras as a calibration, so that a copy of it keeps their intrinsics, distortion and pose.
+static HeadsetCalibration calibration_of(const RecordingReader& reader) {
+  HeadsetCalibration c;
+  c.headset_id = reader.info().headset_id;
+  for (const CameraInfo& cam : reader.cameras()) {
+    if (cam.role == CameraRole::rig) continue;
+    CameraCalibration k;
+    k.role = cam.role;
+    k.width = cam.width;
+    k.height = cam.height;
+    k.intrinsics = cam.intrinsics;
+    k.distortion = cam.distortion;
+    k.T_head_cam = cam.T_BS;
+    c.cameras[cam.role] = k;
+  }
+  return c;
+}
+
 static RecordingInfo recording_info(const std::string& domain, const std::string& headset_id,
                                     const std::map<std::string, std::string>& metadata) {
   RecordingInfo info;
@@ -824,20 +842,25 @@ NB_MODULE(_core, m) {
                        "camera, each frame under its capture timestamp; complete once stop() has returned.")
       .def_static("replay", [](const std::filesystem::path& recording, const std::filesystem::path& out, bool realtime,
                                double speed, std::size_t buffers, std::optional<double> neutral_hold,
-                               std::optional<std::filesystem::path> calibration, const std::string& domain,
-                               const std::string& headset_id, const std::map<std::string, std::string>& metadata) {
+                               std::optional<std::filesystem::path> calibration, std::optional<std::string> domain,
+                               std::optional<std::string> headset_id, const std::map<std::string, std::string>& metadata) {
             ReplayOptions replay;
             replay.realtime = realtime;
             replay.speed = speed;
+            RecorderOptions options = recorder_options(buffers, /*lossless=*/!realtime, neutral_hold, calibration);
+            const RecordingReader original(recording);
+            if (!calibration) options.calibration = calibration_of(original);  // the original's cameras, as they were
             return make_recorder(std::make_unique<ReplaySource>(recording, replay), out,
-                                 recording_info(domain, headset_id, metadata),
-                                 recorder_options(buffers, /*lossless=*/!realtime, neutral_hold, calibration));
+                                 recording_info(domain.value_or(original.info().domain),
+                                                headset_id.value_or(original.info().headset_id), metadata),
+                                 std::move(options));
           }, "recording"_a, "out"_a, "realtime"_a = false, "speed"_a = 1.0, "buffers"_a = 256,
-          "neutral_hold"_a = nb::none(), "calibration"_a = nb::none(), "domain"_a = "real", "headset_id"_a = "",
+          "neutral_hold"_a = nb::none(), "calibration"_a = nb::none(), "domain"_a = nb::none(), "headset_id"_a = nb::none(),
           "metadata"_a = std::map<std::string, std::string>{}, nb::rv_policy::take_ownership,
           "A recording's headset cameras recorded again: deterministic (every frame, the same as the original) or "
           "realtime (paced like live cameras; a frame finding no free buffer is lost and counted). Its neutral hold "
-          "is kept unless neutral_hold (seconds from the first frame) is given.")
+          "is kept unless neutral_hold (seconds from the first frame) is given; its cameras' intrinsics, distortion "
+          "and T_BS unless a calibration is; its domain and headset id unless given. Ground truth is not copied.")
       .def_static("v4l2", [](const std::vector<std::map<std::string, std::string>>& cameras,
                              const std::filesystem::path& out, std::size_t buffers, std::optional<double> neutral_hold,
                              std::optional<std::filesystem::path> calibration, const std::string& domain,
