@@ -126,6 +126,16 @@ def test_missing_arguments_is_a_usage_error():
     assert "--model" in p.stderr
 
 
+def test_run_refuses_contradicting_or_doubled_sources_and_negative_threads(real_recording, default_model):
+    m = str(default_model)
+    for args, message in ((["--recording", str(real_recording), "--v4l2", "mouth=/dev/video0"], "(not both)"),
+                          (["--v4l2", "mouth=/dev/video0", "mouth=/dev/video1"],
+                           "--v4l2 names mouth twice (/dev/video0 and /dev/video1)"),
+                          (["--recording", str(real_recording), "--threads", "-1"], "--threads must be 0")):
+        p = hmdtrack_cli("run", *args, "--model", m)
+        assert p.returncode == 2 and message in p.stderr, (args, p.stderr)
+
+
 def test_run_with_a_v4l2_camera_that_is_not_there():
     p = subprocess.run([sys.executable, "-m", "hmdtrack", "run", "--v4l2", "mouth=/dev/hmdtrack-absent0",
                         "eye_left=/dev/hmdtrack-absent1", "eye_right=/dev/hmdtrack-absent2", "--model",

@@ -55,6 +55,9 @@ def _pairs(items: list[str], option: str, what: str, command: str) -> dict[str, 
         if not sep:
             print(f"hmdtrack {command}: {option} expects ROLE={what}, got {item!r}", file=sys.stderr)
             return None
+        if role in out:
+            print(f"hmdtrack {command}: {option} names {role} twice ({out[role]} and {value})", file=sys.stderr)
+            return None
         out[role] = value
     return out
 
@@ -85,7 +88,12 @@ def _run(args: argparse.Namespace) -> int:
         print(f"hmdtrack run: --neutral-hold must not be negative, got {args.neutral_hold:g}", file=sys.stderr)
         return 2
     if (args.recording is None) == (not args.v4l2):
-        print("hmdtrack run: give --recording DIR or --v4l2 ROLE=DEVICE ...", file=sys.stderr)
+        both = " (not both)" if args.v4l2 else ""
+        print(f"hmdtrack run: give --recording DIR or --v4l2 ROLE=DEVICE ...{both}", file=sys.stderr)
+        return 2
+    if args.threads < 0:
+        print(f"hmdtrack run: --threads must be 0 (ONNX Runtime's own count) or more, got {args.threads}",
+              file=sys.stderr)
         return 2
     if args.dump_inputs is not None:
         if args.recording is None:
@@ -597,7 +605,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.set_defaults(func=_train)
 
     ev = sub.add_parser("eval", help="z of model packages against ground truth, through the C++ runtime")
-    ev.add_argument("--model", type=Path, action="append", required=True, help="model package (repeatable)")
+    ev.add_argument("--model", type=Path, nargs="+", action="extend", required=True, metavar="MODEL",
+                    help="model packages: --model A B or --model A --model B")
     ev.add_argument("--recording", type=Path, nargs="+", required=True,
                     help="recordings with groundtruth/z.csv; with several, each model's scores are also averaged "
                          "over them")
