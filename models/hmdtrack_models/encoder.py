@@ -225,6 +225,18 @@ def causal_session_standardize(h: torch.Tensor, floor: float = SESSION_FLOOR,
     return session_standardize(x, before(x), before(x * x), earlier, floor, reference, weight).to(h.dtype)
 
 
+def session_cameras(option: str, cameras, session_normalization: bool,
+                    normalization: str = "session_normalization") -> tuple[str, ...]:
+    """The cameras an option centres otherwise than on the session's mean (`session_reference`, `session_median`),
+    in ROLES order; refused by the option's name if one is unknown or the encoder is not session-normalized."""
+    unknown = sorted(set(cameras) - set(ROLES))
+    if unknown:
+        raise ValueError(f"{option}: unknown cameras {unknown}, expected some of {list(ROLES)}")
+    if cameras and not session_normalization:
+        raise ValueError(f"{option} needs {normalization} (it is the centre of the session's standardization)")
+    return tuple(r for r in ROLES if r in cameras)
+
+
 def causal_median_standardize(h: torch.Tensor, floor: float = SESSION_FLOOR) -> torch.Tensor:
     """Every frame of one session h [N, 1, H, W] in time order centred on the per-pixel median of h over the
     frames up to it (torch's median: the lower of the two middle values), over the session's causal spread
@@ -312,22 +324,10 @@ class HeadsetEncoder(nn.Module):
         self.session_floor = float(session_floor)
         if not self.session_floor > 0:
             raise ValueError(f"session_floor must be positive, got {session_floor}")
-        unknown = sorted(set(session_reference) - set(ROLES))
-        if unknown:
-            raise ValueError(f"session_reference: unknown cameras {unknown}, expected some of {list(ROLES)}")
-        if session_reference and not self.session_normalization:
-            raise ValueError("session_reference needs session_normalization (it is the centre of the session's "
-                             "standardization)")
-        self.session_reference = tuple(r for r in ROLES if r in session_reference)
-        unknown = sorted(set(session_median) - set(ROLES))
-        if unknown:
-            raise ValueError(f"session_median: unknown cameras {unknown}, expected some of {list(ROLES)}")
-        if session_median and not self.session_normalization:
-            raise ValueError("session_median needs session_normalization (it is the centre of the session's "
-                             "standardization)")
+        self.session_reference = session_cameras("session_reference", session_reference, self.session_normalization)
+        self.session_median = session_cameras("session_median", session_median, self.session_normalization)
         if set(session_median) & set(session_reference):
             raise ValueError("a camera is centred on its session's reference or on its median, not both")
-        self.session_median = tuple(r for r in ROLES if r in session_median)
         if not self.log_floor > 0:
             raise ValueError(f"log_floor must be positive, got {log_floor}")
         self.input_normalization = (float(input_normalization[0]), float(input_normalization[1]))

@@ -24,7 +24,7 @@ import threadpoolctl
 import torch
 
 from .data import ROLES, FrameSet, load_recordings
-from .encoder import LOG_FLOOR, HeadsetEncoder, pixel_statistics, session_statistics
+from .encoder import LOG_FLOOR, HeadsetEncoder, pixel_statistics, session_cameras, session_statistics
 from .vae import (
     AUGMENT_GAIN,
     AUGMENT_ROTATION_DEG,
@@ -193,18 +193,9 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
     if config.augment_input_noise > 0 and not config.session_normalization:
         raise ValueError("train: --augment-input-noise needs --session-normalization (the noise is in the units of "
                          "the session-standardized input)")
-    unknown = sorted(set(config.session_reference) - set(ROLES))
-    if unknown:
-        raise ValueError(f"train: --session-reference: unknown cameras {unknown}, expected some of {list(ROLES)}")
-    if config.session_reference and not config.session_normalization:
-        raise ValueError("train: --session-reference needs --session-normalization (the reference is the centre of "
-                         "the session's standardization)")
-    unknown = sorted(set(config.session_median) - set(ROLES))
-    if unknown:
-        raise ValueError(f"train: --session-median: unknown cameras {unknown}, expected some of {list(ROLES)}")
-    if config.session_median and not config.session_normalization:
-        raise ValueError("train: --session-median needs --session-normalization (the median is the centre of the "
-                         "session's standardization)")
+    for option, cameras in (("--session-reference", config.session_reference),
+                            ("--session-median", config.session_median)):
+        session_cameras(f"train: {option}", cameras, config.session_normalization, "--session-normalization")
     if set(config.session_median) & set(config.session_reference):
         raise ValueError("train: a camera is centred on its session's neutral hold (--session-reference) or on its "
                          "median (--session-median), not both")
