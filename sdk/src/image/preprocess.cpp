@@ -83,7 +83,9 @@ Preprocessor::Preprocessor(const ModelInput& input, int source_width, int source
       crop_.y + crop_.height > source_height) {
     throw Error("crop box of " + std::string(to_string(input.role)) + " (x=" + std::to_string(crop_.x) + ", y=" +
                 std::to_string(crop_.y) + ", w=" + std::to_string(crop_.width) + ", h=" + std::to_string(crop_.height) +
-                ") is not inside the " + std::to_string(source_width) + "x" + std::to_string(source_height) + " image");
+                ") is not inside the " + std::to_string(source_width) + "x" + std::to_string(source_height) +
+                " image (crop boxes are in the camera's pixels; a headset calibration made at another resolution gives "
+                "ones that do not fit)");
   }
   if (crop_.rotation_deg != 0 && crop_.rotation_deg != 90 && crop_.rotation_deg != 180 && crop_.rotation_deg != 270) {
     throw Error("crop box of " + std::string(to_string(input.role)) + ": rotation " + std::to_string(crop_.rotation_deg) +
