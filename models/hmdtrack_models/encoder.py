@@ -207,11 +207,13 @@ def neutral_references(h: torch.Tensor, neutral: torch.Tensor) -> tuple[torch.Te
 
 
 def causal_session_standardize(h: torch.Tensor, floor: float = SESSION_FLOOR,
-                               neutral: torch.Tensor | None = None) -> torch.Tensor:
+                               neutral: torch.Tensor | None = None, median: bool = False) -> torch.Tensor:
     """`session_standardize` of every frame of one session h [N, 1, H, W] in time order, each with the
     statistics of the frames up to it: what the runtime feeds the encoder frame after frame (in double,
     as the runtime keeps them). With `neutral` [N] (the frames run during a neutral hold) each frame is
-    centred on its session reference once it has one (`neutral_references`)."""
+    centred on its session reference once it has one (`neutral_references`); with `median`, on the per-pixel
+    median of the frames up to it (torch's median: the lower of the two middle values; HeadsetEncoder's
+    ``session_median``, an experiment no runtime runs)."""
     x = h.double()
     earlier = torch.arange(len(x), dtype=x.dtype)  # n of each frame
 
@@ -220,7 +222,10 @@ def causal_session_standardize(h: torch.Tensor, floor: float = SESSION_FLOOR,
         return sums / earlier.clamp(min=1).view(-1, 1, 1, 1)
 
     reference = weight = None
-    if neutral is not None:
+    if median:
+        reference = torch.stack([x[:t + 1].median(dim=0).values for t in range(len(x))])
+        weight = torch.ones(len(x), dtype=x.dtype)
+    elif neutral is not None:
         reference, weight = neutral_references(x, torch.as_tensor(neutral, dtype=torch.bool))
     return session_standardize(x, before(x), before(x * x), earlier, floor, reference, weight).to(h.dtype)
 
@@ -235,18 +240,6 @@ def session_cameras(option: str, cameras, session_normalization: bool,
     if cameras and not session_normalization:
         raise ValueError(f"{option} needs {normalization} (it is the centre of the session's standardization)")
     return tuple(r for r in ROLES if r in cameras)
-
-
-def causal_median_standardize(h: torch.Tensor, floor: float = SESSION_FLOOR) -> torch.Tensor:
-    """Every frame of one session h [N, 1, H, W] in time order centred on the per-pixel median of h over the
-    frames up to it (torch's median: the lower of the two middle values), over the session's causal spread
-    (`session_standardize`'s). HeadsetEncoder's ``session_median``, an experiment no runtime runs."""
-    x = h.double()
-    n = torch.arange(len(x), dtype=x.dtype).view(-1, 1, 1, 1)
-    m = torch.cumsum(x, dim=0) / (n + 1)
-    q = torch.cumsum(x * x, dim=0) / (n + 1)
-    centre = torch.stack([x[:t + 1].median(dim=0).values for t in range(len(x))])
-    return ((x - centre) / session_spread(m, q, floor)).to(h.dtype)
 
 
 class HeadsetEncoder(nn.Module):
@@ -447,15 +440,9 @@ class HeadsetEncoder(nn.Module):
         """One session's frames H (role -> [N, 1, H, W], in time order) as a session-normalized encoder's
         branches take them: transformed, then each standardized with the statistics of the frames up to it,
         the referenced cameras centred on the session's reference once `neutral` [N] has given one."""
-        out = {}
-        for r in ROLES:
-            h = self.input_transform(H[r], r)
-            if r in self.session_median:
-                out[r] = causal_median_standardize(h, self.session_floor)
-            else:
-                out[r] = causal_session_standardize(h, self.session_floor,
-                                                    neutral if r in self.session_reference else None)
-        return out
+        return {r: causal_session_standardize(self.input_transform(H[r], r), self.session_floor,
+                                              neutral if r in self.session_reference else None,
+                                              median=r in self.session_median) for r in ROLES}
 
     def config(self) -> dict:
         return {"input_sizes": {r: list(s) for r, s in self.input_sizes.items()}, "base_width": self.base_width,

@@ -18,12 +18,7 @@ import hmdtrack  # noqa: E402
 from conftest import copy_tree, package_with_manifest, without_hold  # noqa: E402
 from hmdtrack.session import SessionStatistics  # noqa: E402
 from hmdtrack_models.data import load_recordings  # noqa: E402
-from hmdtrack_models.encoder import (  # noqa: E402
-    causal_median_standardize,
-    causal_session_standardize,
-    neutral_references,
-    session_spread,
-)
+from hmdtrack_models.encoder import causal_session_standardize, neutral_references, session_spread  # noqa: E402
 from hmdtrack_models.export import export_checkpoint  # noqa: E402
 from hmdtrack_models.sim.expression import NAMES, neutral_state  # noqa: E402
 from hmdtrack_models.sim.session import SessionConfig, simulate  # noqa: E402
@@ -401,7 +396,7 @@ def test_a_median_centred_camera_is_centred_on_the_running_median_in_training_an
     recording's per-pixel median of h, scoring on the median of the frames so far; export refuses it."""
     g = torch.Generator().manual_seed(1)
     h = torch.randn(7, 1, 2, 3, generator=g, dtype=torch.float64)
-    x = causal_median_standardize(h, 0.1)
+    x = causal_session_standardize(h, 0.1, median=True)
     n = torch.arange(1, 8, dtype=h.dtype).view(-1, 1, 1, 1)
     m, q = torch.cumsum(h, 0) / n, torch.cumsum(h * h, 0) / n
     for t in range(7):  # by hand: the lower middle of the sorted values so far, as torch.median takes
@@ -421,8 +416,8 @@ def test_a_median_centred_camera_is_centred_on_the_running_median_in_training_an
             assert not torch.allclose(stats["mouth"][0][k], h.mean(0))
         one = {r: torch.from_numpy(data.inputs[r][data.recording == 1]) for r in ROLES}
         inputs = model.encoder.session_inputs(one, torch.from_numpy(data.neutral[data.recording == 1]))
-        assert torch.allclose(inputs["mouth"], causal_median_standardize(
-            model.encoder.input_transform(one["mouth"], "mouth"), model.encoder.session_floor))
+        assert torch.allclose(inputs["mouth"], causal_session_standardize(
+            model.encoder.input_transform(one["mouth"], "mouth"), model.encoder.session_floor, median=True))
     ckpt = train(config, progress=False)
     assert load_checkpoint(ckpt)[0].encoder.session_median == ("mouth",)
     with pytest.raises(ValueError, match=r"centres mouth on the session.s median .* keeps no running median"):
