@@ -246,13 +246,14 @@ def _train(config: TrainConfig, resume: bool, progress: bool, rank: int, world: 
         data = load_recordings([*config.synthetic, *([] if config.baseline else config.real)], config.inputs(),
                                config.z_dim)
     if rank == 0 and not config.labelled_real:
-        # Each recording's own domain decides what it is in training; say where it contradicts the option.
-        for flag, paths, domain in (("--synthetic", config.synthetic, False), ("--real", config.real, True)):
-            for k, path in enumerate(data.recordings):
-                if path in map(str, paths) and len(data.real[data.recording == k]) and \
-                        bool(data.real[data.recording == k][0]) != domain:
-                    print(f"hmdtrack train: warning: {path} was given as {flag} but its hmdtrack.yaml says domain "
-                          f"{'real' if not domain else 'synthetic'}; it trains as that", file=sys.stderr)
+        # Each recording's own domain decides what it is in training; say where it contradicts the option. The
+        # recordings were loaded in the options' order, --synthetic's then --real's.
+        flags = ["--synthetic"] * len(config.synthetic) + ["--real"] * (len(data.recordings) - len(config.synthetic))
+        for k, (path, flag) in enumerate(zip(data.recordings, flags)):
+            real = data.real[data.recording == k]
+            if len(real) and bool(real[0]) != (flag == "--real"):
+                print(f"hmdtrack train: warning: {path} was given as {flag} but its hmdtrack.yaml says domain "
+                      f"{'real' if real[0] else 'synthetic'}; it trains as that", file=sys.stderr)
     syn_idx = np.nonzero(~data.real & np.isfinite(data.z).all(axis=1))[0]
     real_idx = np.nonzero(data.real)[0]
     if len(syn_idx) == 0:
