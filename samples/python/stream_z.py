@@ -55,19 +55,15 @@ def stream(tracker: hmdtrack.LiveTracker, report_every_s: float = 1.0) -> dict:
     """Runs the tracker until its source ends (or Ctrl-C): its OSC sink sends every result; this loop only takes
     them in order and reports. Returns the tracker's stats."""
     tracker.start()
-    sent, last = 0, None
+    sent = 0
     next_report = time.monotonic() + report_every_s
     try:
-        while True:
-            result = tracker.next(0.1)
-            if result is not None:
-                sent, last = sent + 1, result
-            elif tracker.finished:
-                break
-            if time.monotonic() >= next_report and last is not None:
+        for result in hmdtrack.dispatch.results(tracker, poll_s=0.1):  # every result in order, until the end
+            sent += 1
+            if time.monotonic() >= next_report:
                 s = tracker.stats
                 print(f"sent {sent} headset frames, dropped {s['capture_dropped']} camera frames, "
-                      f"latency {last.latency_ns / 1e6:.2f} ms", file=sys.stderr)
+                      f"latency {result.latency_ns / 1e6:.2f} ms", file=sys.stderr)
                 next_report += report_every_s
     except KeyboardInterrupt:
         pass
