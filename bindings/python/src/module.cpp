@@ -848,12 +848,12 @@ NB_MODULE(_core, m) {
             replay.realtime = realtime;
             replay.speed = speed;
             RecorderOptions options = recorder_options(buffers, /*lossless=*/!realtime, neutral_hold, calibration);
-            const RecordingReader original(recording);
+            auto source = std::make_unique<ReplaySource>(recording, replay);
+            const RecordingReader& original = source->recording();
             if (!calibration) options.calibration = calibration_of(original);  // the original's cameras, as they were
-            return make_recorder(std::make_unique<ReplaySource>(recording, replay), out,
-                                 recording_info(domain.value_or(original.info().domain),
-                                                headset_id.value_or(original.info().headset_id), metadata),
-                                 std::move(options));
+            RecordingInfo info = recording_info(domain.value_or(original.info().domain),
+                                                headset_id.value_or(original.info().headset_id), metadata);
+            return make_recorder(std::move(source), out, std::move(info), std::move(options));
           }, "recording"_a, "out"_a, "realtime"_a = false, "speed"_a = 1.0, "buffers"_a = 256,
           "neutral_hold"_a = nb::none(), "calibration"_a = nb::none(), "domain"_a = nb::none(), "headset_id"_a = nb::none(),
           "metadata"_a = std::map<std::string, std::string>{}, nb::rv_policy::take_ownership,

@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "hmdtrack/frame.hpp"
+#include "hmdtrack/recording.hpp"
 #include "hmdtrack/types.hpp"
 
 namespace hmdtrack {
@@ -89,6 +90,8 @@ class ReplaySource : public FrameSource {
   SourceStats stats() const override;
   /// The recording's neutral hold (its first pass; a loop's later passes are stamped after it).
   std::optional<Timestamp> neutral_hold_end() const override;
+  /// The recording replayed, as its reader read it (its description and cameras).
+  const RecordingReader& recording() const;
 
  private:
   struct Impl;

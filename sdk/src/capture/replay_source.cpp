@@ -152,6 +152,8 @@ ReplaySource::~ReplaySource() { stop(); }
 
 std::optional<Timestamp> ReplaySource::neutral_hold_end() const { return impl_->hold_end; }
 
+const RecordingReader& ReplaySource::recording() const { return impl_->reader; }
+
 std::vector<SourceCamera> ReplaySource::cameras() const {
   std::vector<SourceCamera> out;
   for (std::size_t cam : impl_->headset) {
