@@ -864,8 +864,9 @@ def test_bad_training_and_export_arguments_are_refused_by_name_and_leave_nothing
     rc, err = cli("translate", "--model", "models/default", "--recording", real_recording, "--out", tmp_path / "g.png")
     assert rc == 1 and "models/default: a model package, not a training checkpoint" in err
     rc, err = cli("translate", "--model", tmp_path / "swap", "--recording", real_recording, "--out",
-                  tmp_path / "none" / "g.png")  # a run's folder stands for its checkpoint
+                  tmp_path / "none" / "g.png")  # the output's folder is checked before anything is read
     assert rc == 1 and f"no folder {tmp_path / 'none'}" in err
+    assert load_checkpoint(tmp_path / "swap")[2] == 1  # a run's folder stands for its checkpoint
     rc, err = cli("translate", "--model", ckpt, "--recording", real_recording, "--out", tmp_path / "g.png", "--frames",
                   "0")
     assert rc == 1 and "--frames must be at least 1, got 0" in err
