@@ -6,8 +6,10 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import os
 import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -232,19 +234,27 @@ def write_package(out: Path, encoder: HeadsetEncoder, A: np.ndarray, b: np.ndarr
                   trained: bool, description: str, int8_calibration: Path | None = None) -> Path:
     """Writes a complete package (with an int8 encoder beside the float one when given a real
     recording to calibrate it on) and checks it with the C++ loader. Whole or not at all: the package is
-    made in a folder beside `out` and renamed to it once checked, so that a refused calibration recording or
-    an interrupted export leaves nothing at `out`."""
+    made in a folder of its own beside `out` (`.OUT.partial-XXXXXXXX`) and renamed to it once checked, so that a
+    refused calibration recording or an interrupted export leaves nothing at `out`, and two exports to the same
+    `out` at once do not write into each other's files (the second to finish is refused at the rename). An export
+    killed outright leaves its hidden folder, which no later export reuses."""
     out = Path(out)
     if out.exists():
         raise FileExistsError(f"{out}: already exists; refusing to overwrite it (give another --out)")
-    partial = out.with_name(out.name + ".partial")
-    shutil.rmtree(partial, ignore_errors=True)  # what an export killed before its cleanup left
     out.parent.mkdir(parents=True, exist_ok=True)
-    partial.mkdir()
+    partial = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    partial.chmod(0o777 & ~umask)  # mkdtemp's folder is the owner's alone; the package is a folder as mkdir makes
     try:
         _write_package(partial, encoder, A, b, name=name, trained=trained, description=description,
                        int8_calibration=int8_calibration)
-        partial.rename(out)
+        try:
+            partial.rename(out)
+        except OSError as e:
+            if out.exists():  # another export got there first (a folder is not renamed onto a non-empty one)
+                raise FileExistsError(f"{out}: already exists; refusing to overwrite it (give another --out)") from e
+            raise
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise

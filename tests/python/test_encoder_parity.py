@@ -160,3 +160,30 @@ def test_the_fixed_input_transform_is_found_for_the_int8_encoder_to_keep_float(t
         assert ops.count("Sqrt") == (3 if contrast else 0) and "Conv" not in ops
         learned = [n for n in model.graph.node if n.op_type == "Conv" and n.name not in fixed]
         assert len(learned) == 3 * 8  # eight convolutions per branch, all of them quantized
+
+
+def test_an_export_that_finishes_second_is_refused_and_leaves_the_first_package_whole(tmp_path, monkeypatch):
+    """write_package builds in a folder of its own and renames it: another export finishing first into the same
+    `out` keeps its package, and the later one is refused by name, its own folder gone."""
+    torch.manual_seed(3)
+    sizes = {r: (32, 32) for r in ROLES}
+    encoder = HeadsetEncoder(sizes, base_width=4, kernel_size=3).eval()
+    A, b = np.zeros((256, 256), np.float32), np.zeros(256, np.float32)
+    out = tmp_path / "pkg"
+    build, builds = export._write_package, []
+
+    def first_finishes_meanwhile(folder, *args, **kwargs):
+        build(folder, *args, **kwargs)
+        builds.append(folder)
+        if len(builds) == 1:  # the second export's package is built: the first one finishes now
+            export.write_package(out, encoder, A, b, name="first", trained=False, description="the first")
+
+    monkeypatch.setattr(export, "_write_package", first_finishes_meanwhile)
+    with pytest.raises(FileExistsError, match=f"{out}: already exists; refusing to overwrite it"):
+        export.write_package(out, encoder, A, b, name="second", trained=False, description="the second")
+    monkeypatch.undo()
+    assert len(builds) == 2 and builds[0] != builds[1]  # each export in a folder of its own
+    assert hmdtrack.ModelPackage.load(str(out)).name == "first"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pkg"]  # neither build folder is left
+    (tmp_path / "made").mkdir()
+    assert out.stat().st_mode == (tmp_path / "made").stat().st_mode  # the package's folder as mkdir makes one

@@ -873,7 +873,7 @@ def test_bad_training_and_export_arguments_are_refused_by_name_and_leave_nothing
     # An export refused half-way (a synthetic calibration recording for --int8) leaves no package behind.
     rc, err = cli("export", ckpt, "--out", tmp_path / "p8", "--int8", "--calibration-recording", synthetic_recording)
     assert rc == 1 and "real" in err, err
-    assert not (tmp_path / "p8").exists() and not (tmp_path / "p8.partial").exists()
+    assert not (tmp_path / "p8").exists() and not list(tmp_path.glob(".p8.partial-*"))
     assert cli("export", ckpt, "--out", tmp_path / "p")[0] == 0
     rc, err = cli("export", ckpt, "--out", tmp_path / "p")
     assert rc == 1 and f"{tmp_path / 'p'}: already exists; refusing to overwrite it" in err
