@@ -58,6 +58,9 @@ TEST(HeadsetCalibration, ReadsCamerasAndCrops) {
   EXPECT_EQ(m.crop.rotation_deg, 90);
   EXPECT_EQ(m.crop.flip, Flip::horizontal);
   EXPECT_EQ(cal.crops().at(CameraRole::eye_left).width, 200);
+  // Each box says the images it was made for: the camera's resolution.
+  EXPECT_EQ(m.crop.image_width, 200);
+  EXPECT_EQ(cal.crops().at(CameraRole::eye_left).image_height, 200);
 }
 
 TEST(HeadsetCalibration, BadFilesNameTheField) {

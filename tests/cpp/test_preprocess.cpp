@@ -113,6 +113,22 @@ TEST(Preprocess, CropOutsideTheImageIsRefused) {
   EXPECT_THROW(Preprocessor(input(2, 2), 4, 4, PixelFormat::gray8, CropBox{-1, 0, 2, 2}), Error);
 }
 
+TEST(Preprocess, CropMadeForImagesOfAnotherSizeIsRefused) {
+  // A headset calibration's box at 2,2 2x2 made for 4x4 images lies inside 6x6 ones too, and takes another part of
+  // the face there: refused with both sizes named. Made for 4x4 (or for no size in particular) it is taken.
+  CropBox box{2, 2, 2, 2};
+  box.image_width = box.image_height = 4;
+  try {
+    Preprocessor(input(2, 2), 6, 6, PixelFormat::gray8, box);
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_STREQ(e.what(), "crop box of mouth was made for 4x4 images (the headset calibration's resolution of that "
+                           "camera), the camera's are 6x6: calibrate the headset at the resolution its cameras run at");
+  }
+  EXPECT_NO_THROW(Preprocessor(input(2, 2), 4, 4, PixelFormat::gray8, box));
+  EXPECT_NO_THROW(Preprocessor(input(2, 2), 6, 6, PixelFormat::gray8, CropBox{2, 2, 2, 2}));
+}
+
 TEST(Preprocess, ImageOfAnotherSizeIsRefused) {
   Preprocessor p(input(2, 2), 4, 4, PixelFormat::gray8);
   Image img = image(2, 2, {1, 2, 3, 4});

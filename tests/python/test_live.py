@@ -5,6 +5,7 @@ implementation of the protocol)."""
 
 from __future__ import annotations
 
+import re
 import socket
 import threading
 
@@ -145,6 +146,19 @@ def test_the_sdk_reads_the_calibration_tools_file_and_crops_with_it(tmp_path, re
     bad.write_text(path.read_text().replace("x: 8", "x: 90", 1))
     with pytest.raises(hmdtrack.Error, match="crop"):
         hmdtrack.Tracker(str(real_recording), str(default_model), calibration=str(bad))
+    # Made at twice the mouth camera's resolution, its box still lies inside the camera's images: refused all the same.
+    mouth = reader.cameras[[c.role for c in reader.cameras].index("mouth")]
+    text = path.read_text()
+    first = re.search(r"resolution: \[\d+, \d+\]", text)
+    assert first and text.index("mouth:") < first.start() < text.index("eye_left:")
+    other = tmp_path / "other-resolution.yaml"
+    other.write_text(text[:first.start()] + f"resolution: [{2 * mouth.width}, {2 * mouth.height}]" + text[first.end():])
+    message = (f"crop box of mouth was made for {2 * mouth.width}x{2 * mouth.height} images (the headset calibration's "
+               f"resolution of that camera), the camera's are {mouth.width}x{mouth.height}")
+    with pytest.raises(hmdtrack.Error, match=re.escape(message)):
+        hmdtrack.Tracker(str(real_recording), str(default_model), calibration=str(other))
+    with pytest.raises(hmdtrack.Error, match=re.escape(message)):
+        hmdtrack.LiveTracker.replay(str(real_recording), str(default_model), calibration=str(other))
 
 
 @pytest.mark.parametrize("copy", [False, True], ids=["zero-copy", "copy"])

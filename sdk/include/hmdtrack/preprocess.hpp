@@ -24,6 +24,10 @@ struct CropBox {
   int height = 0;
   int rotation_deg = 0;  ///< 0, 90, 180 or 270
   Flip flip = Flip::none;
+  /// The size of the images the box was made for (a headset calibration's resolution of its camera): a
+  /// Preprocessor refuses a box made for other images than its camera's. 0: not said, any size it fits.
+  int image_width = 0;
+  int image_height = 0;
 };
 
 /// @brief Prepares one camera's images for one encoder input. All buffers are sized at
@@ -36,7 +40,8 @@ struct CropBox {
 /// normalized as the manifest says (the same numbers as normalizing first: the taps add up to one).
 class Preprocessor {
  public:
-  /// @param crop  the box to take; the whole image when empty. Must lie inside the image.
+  /// @param crop  the box to take; the whole image when empty. Must lie inside the image, and be made for
+  ///              images of its size where the box says (CropBox::image_width).
   Preprocessor(const ModelInput& input, int source_width, int source_height, PixelFormat source_format,
                std::optional<CropBox> crop = std::nullopt);
 

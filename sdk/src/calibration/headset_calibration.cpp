@@ -60,6 +60,8 @@ HeadsetCalibration HeadsetCalibration::load(const std::filesystem::path& path) {
     b.y = static_cast<int>(crop.integer("y"));
     b.width = static_cast<int>(crop.integer("width"));
     b.height = static_cast<int>(crop.integer("height"));
+    b.image_width = cam.width;
+    b.image_height = cam.height;
     if (b.width < 1 || b.height < 1 || b.x < 0 || b.y < 0 || b.x + b.width > cam.width || b.y + b.height > cam.height) {
       c.fail("crop", "box " + std::to_string(b.x) + "," + std::to_string(b.y) + " " + std::to_string(b.width) + "x" +
                          std::to_string(b.height) + " does not lie inside the " + std::to_string(cam.width) + "x" +

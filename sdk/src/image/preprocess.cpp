@@ -79,13 +79,19 @@ Preprocessor::Preprocessor(const ModelInput& input, int source_width, int source
       out_width_(input.width),
       out_height_(input.height) {
   crop_ = crop.value_or(CropBox{0, 0, source_width, source_height});
+  if (crop_.image_width > 0 && (crop_.image_width != source_width || crop_.image_height != source_height)) {
+    // A box made for other images can lie inside these and still take the wrong part of the face.
+    throw Error("crop box of " + std::string(to_string(input.role)) + " was made for " + std::to_string(crop_.image_width) +
+                "x" + std::to_string(crop_.image_height) + " images (the headset calibration's resolution of that "
+                "camera), the camera's are " + std::to_string(source_width) + "x" + std::to_string(source_height) +
+                ": calibrate the headset at the resolution its cameras run at");
+  }
   if (crop_.width <= 0 || crop_.height <= 0 || crop_.x < 0 || crop_.y < 0 || crop_.x + crop_.width > source_width ||
       crop_.y + crop_.height > source_height) {
     throw Error("crop box of " + std::string(to_string(input.role)) + " (x=" + std::to_string(crop_.x) + ", y=" +
                 std::to_string(crop_.y) + ", w=" + std::to_string(crop_.width) + ", h=" + std::to_string(crop_.height) +
                 ") is not inside the " + std::to_string(source_width) + "x" + std::to_string(source_height) +
-                " image (crop boxes are in the camera's pixels; a headset calibration made at another resolution gives "
-                "ones that do not fit)");
+                " image (crop boxes are in the camera's pixels)");
   }
   if (crop_.rotation_deg != 0 && crop_.rotation_deg != 90 && crop_.rotation_deg != 180 && crop_.rotation_deg != 270) {
     throw Error("crop box of " + std::string(to_string(input.role)) + ": rotation " + std::to_string(crop_.rotation_deg) +

@@ -31,8 +31,8 @@ struct HeadsetFrameReader::Impl {
     return Synchronizer::tolerance_for_rate(rate);
   }
 
-  Impl(const std::filesystem::path& path, const std::vector<ModelInput>& inputs, const std::map<CameraRole, CropBox>& crops)
-      : recording(path), inputs(inputs), sync(tolerance(recording)) {
+  Impl(const std::filesystem::path& path, const std::vector<ModelInput>& model_inputs, const std::map<CameraRole, CropBox>& crops)
+      : recording(path), inputs(model_inputs), sync(tolerance(recording)) {
     if (inputs.size() != kHeadsetRoles.size()) throw Error("HeadsetFrameReader: expected one encoder input per headset role");
     preprocessors.resize(kHeadsetRoles.size());
     for (CameraRole role : kHeadsetRoles) {
