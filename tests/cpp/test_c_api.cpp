@@ -10,6 +10,7 @@
 #include <atomic>
 #include <cstring>
 #include <filesystem>
+#include <future>
 #include <limits>
 #include <mutex>
 #include <string>
@@ -449,6 +450,51 @@ TEST(CApi, AReplayedLiveTrackerGivesTheReplaysResults) {
   EXPECT_EQ(hmdtrack_live_create_replay("/nonexistent/recording", 0, 1.0, kModel.c_str(), &o, &live), HMDTRACK_ERROR);
   EXPECT_EQ(live, nullptr);
   EXPECT_NE(last_error().find("/nonexistent/recording"), std::string::npos) << last_error();
+}
+
+/// What a result callback got when it tried to stop and to destroy its own handle.
+struct SelfStop {
+  hmdtrack_live* live = nullptr;
+  std::atomic<bool> tried{false};
+  std::promise<std::pair<hmdtrack_status, std::string>> stop, destroy;
+};
+
+void stop_and_destroy_self(const hmdtrack_result*, void* user) {
+  auto* self = static_cast<SelfStop*>(user);
+  if (self->tried.exchange(true)) return;
+  const hmdtrack_status s = hmdtrack_live_stop(self->live);
+  self->stop.set_value({s, last_error()});
+  hmdtrack_live_destroy(self->live);  // frees nothing here: the test goes on with the handle
+  self->destroy.set_value({HMDTRACK_OK, last_error()});
+}
+
+TEST(CApi, ALiveHandlesOwnCallbackCannotStopOrDestroyItAndAHandleStartsOnce) {
+  const hmdtrack_options o = one_thread(false);
+  SelfStop self;
+  ASSERT_EQ(hmdtrack_live_create_replay(kRecording.c_str(), 0, 1.0, kModel.c_str(), &o, &self.live), HMDTRACK_OK)
+      << last_error();
+  ASSERT_EQ(hmdtrack_live_on_result(self.live, stop_and_destroy_self, &self), HMDTRACK_OK);
+  ASSERT_EQ(hmdtrack_live_start(self.live), HMDTRACK_OK) << last_error();
+  auto stopped = self.stop.get_future();
+  auto destroyed = self.destroy.get_future();
+  ASSERT_EQ(destroyed.wait_for(std::chrono::seconds(10)), std::future_status::ready);
+  const std::string refused =
+      "called from this handle's own result callback, on the pipeline thread it would have to wait for: call it "
+      "from another thread";
+  const auto [status, message] = stopped.get();
+  EXPECT_EQ(status, HMDTRACK_ERROR_STATE);
+  EXPECT_EQ(message, "hmdtrack_live_stop: " + refused);
+  EXPECT_EQ(destroyed.get().second, "hmdtrack_live_destroy: " + refused);
+  Buffers b;
+  hmdtrack_status s;
+  std::size_t k = 0;
+  while ((s = hmdtrack_live_next(self.live, &b.r, std::numeric_limits<int64_t>::max())) == HMDTRACK_OK) ++k;
+  EXPECT_EQ(s, HMDTRACK_END) << last_error();  // the handle lived on and delivered every result
+  EXPECT_EQ(k, expected().size());
+  ASSERT_EQ(hmdtrack_live_stop(self.live), HMDTRACK_OK) << last_error();  // from this thread it stops
+  EXPECT_EQ(hmdtrack_live_start(self.live), HMDTRACK_ERROR_STATE);
+  EXPECT_EQ(last_error(), "hmdtrack_live_start: stopped; a handle starts once (create a new one)");
+  hmdtrack_live_destroy(self.live);
 }
 
 TEST(CApi, AV4l2CameraThatCannotBeOpenedIsNamed) {

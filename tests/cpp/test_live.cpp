@@ -493,6 +493,50 @@ TEST(LiveTracker, ACallbacksErrorEndsTheRunAndReachesTheCaller) {
   EXPECT_EQ(calls.load(), 6);
 }
 
+TEST(LiveTracker, ItsOwnCallbackCannotStopItAndStartsAndCallbacksAreSetOnce) {
+  LiveTracker live(std::make_unique<ReplaySource>(kRecording), kModel, base_options());
+  std::promise<std::string> refused;
+  std::atomic<bool> asked{false};
+  live.on_result([&](const LiveResult&) {
+    if (asked.exchange(true)) return;
+    try {
+      live.stop();  // would join the thread it runs on
+      refused.set_value("");
+    } catch (const Error& e) {
+      refused.set_value(e.what());
+    }
+  });
+  live.start();
+  auto answer = refused.get_future();
+  ASSERT_EQ(answer.wait_for(10s), std::future_status::ready);
+  EXPECT_EQ(answer.get(),
+            "LiveTracker: stop() from its own result callback or sink, on the pipeline thread, which it would have "
+            "to wait for: stop it from another thread");
+  EXPECT_THROW(live.on_result([](const LiveResult&) {}), Error);  // after start(): the pipeline reads it unlocked
+  EXPECT_THROW(live.add_sink(nullptr), Error);
+  EXPECT_THROW(live.start(), Error);
+  live.stop();  // from this thread: it ends
+  live.stop();
+  try {
+    live.start();
+    FAIL() << "a stopped tracker started again";
+  } catch (const Error& e) {
+    EXPECT_STREQ(e.what(), "LiveTracker: stopped; a tracker starts once (make a new one to track again)");
+  }
+}
+
+TEST(LiveTrackerDeathTest, DestroyedByItsOwnCallbackItAbortsWithAMessage) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  EXPECT_DEATH(
+      {
+        auto* live = new LiveTracker(std::make_unique<ReplaySource>(kRecording), kModel, base_options());
+        live->on_result([live](const LiveResult&) { delete live; });
+        live->start();
+        std::this_thread::sleep_for(30s);
+      },
+      "a LiveTracker destroyed from its own result callback or sink");
+}
+
 TEST(LiveTracker, PushedFramesWaitForAStalledPipelineInsteadOfRunningOutOfBuffers) {
   std::array<Image, 3> images;
   auto source = bundled_push_source(images);

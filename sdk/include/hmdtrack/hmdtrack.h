@@ -233,14 +233,17 @@ HMDTRACK_C_API hmdtrack_status hmdtrack_live_create_replay(const char* recording
                                                            hmdtrack_live** out);
 
 /** Called with every result on the pipeline thread, in order (the result's buffers are the library's, valid
- * during the call). Keep it short: the next frame waits for it. Before start(). */
+ * during the call). Keep it short: the next frame waits for it. Before start(). It must not stop or destroy its
+ * handle (both would wait for the thread it runs on): stop is refused there with HMDTRACK_ERROR_STATE, destroy
+ * frees nothing and sets hmdtrack_last_error(); call them from another thread. */
 typedef void (*hmdtrack_result_callback)(const hmdtrack_result* result, void* user_data);
 HMDTRACK_C_API hmdtrack_status hmdtrack_live_on_result(hmdtrack_live* live, hmdtrack_result_callback callback,
                                                        void* user_data);
+/** Starts the handle, once: a second start, or one after stop, is refused (HMDTRACK_ERROR_STATE). */
 HMDTRACK_C_API hmdtrack_status hmdtrack_live_start(hmdtrack_live* live);
-/** Stops the source and joins the threads; results already made stay for next(). */
+/** Stops the source and joins the threads; results already made stay for next(). Not from the result callback. */
 HMDTRACK_C_API hmdtrack_status hmdtrack_live_stop(hmdtrack_live* live);
-/** Stops it if running, then frees it. NULL is a no-op. */
+/** Stops it if running, then frees it. NULL is a no-op. Not from the result callback (there it frees nothing). */
 HMDTRACK_C_API void hmdtrack_live_destroy(hmdtrack_live* live);
 
 /** Copies one frame in and delivers it: `size` bytes at `data`, rows of `stride` bytes (at least the camera's

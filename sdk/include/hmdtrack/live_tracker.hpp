@@ -148,14 +148,20 @@ class LiveTracker {
   LiveTracker(const LiveTracker&) = delete;
   LiveTracker& operator=(const LiveTracker&) = delete;
 
-  /// Called with every result on the pipeline thread; set before start(). Keep it short: the next
-  /// set's preprocessing waits for it, and the encoder once that set is late (from Python,
-  /// `on_result` takes results on a thread of its own).
+  /// Called with every result on the pipeline thread; set before start() (after it: Error). Keep it short:
+  /// the next set's preprocessing waits for it, and the encoder once that set is late (from Python,
+  /// `on_result` takes results on a thread of its own). It must not stop or destroy its tracker: stop()
+  /// from the pipeline thread throws Error, and the destructor there aborts the process with a message
+  /// (neither can wait for the thread it runs on); stop it from another thread.
   void on_result(std::function<void(const LiveResult&)> callback);
-  /// Adds a sink (kept alive by the tracker); before start().
+  /// Adds a sink (kept alive by the tracker); before start() (after it: Error). As the callback, it runs on
+  /// the pipeline thread and must not stop or destroy its tracker.
   void add_sink(std::shared_ptr<ResultSink> sink);
 
+  /// Starts the source and the threads. Once: a second start(), or one after stop(), throws Error.
   void start();
+  /// Stops the source and joins the threads (results already made stay for next()); any thread but the
+  /// pipeline's (there: Error). Idempotent.
   void stop();
   /// The source has finished and every frame has gone through (results may still wait in next()).
   bool finished() const;

@@ -39,6 +39,7 @@ struct hmdtrack_live {
   hmdtrack_result_callback callback = nullptr;
   void* user_data = nullptr;
   bool started = false;
+  bool stopped = false;
 };
 
 namespace {
@@ -46,6 +47,7 @@ namespace {
 using hmdtrack::CameraRole;
 
 thread_local std::string t_last_error;
+thread_local const hmdtrack_live* t_delivering = nullptr;  // the handle whose result callback this thread is in
 thread_local const char* t_fallback = nullptr;  // when even the message could not be allocated
 
 /// This thread's message: "FUNCTION: WHAT". Never throws (out of memory, a static message instead).
@@ -470,10 +472,11 @@ hmdtrack_status hmdtrack_live_on_result(hmdtrack_live* live, hmdtrack_result_cal
 hmdtrack_status hmdtrack_live_start(hmdtrack_live* live) {
   return guarded(__func__, [&] {
     require(live, "live");
+    if (live->stopped) throw CError{HMDTRACK_ERROR_STATE, "stopped; a handle starts once (create a new one)"};
     if (live->started) throw CError{HMDTRACK_ERROR_STATE, "already started"};
     if (live->callback != nullptr) {
       // The result handed over points at the pipeline's own result (valid during the call): no copy per frame.
-      live->tracker->on_result([callback = live->callback, user = live->user_data](const hmdtrack::LiveResult& in) {
+      live->tracker->on_result([live, callback = live->callback, user = live->user_data](const hmdtrack::LiveResult& in) {
         hmdtrack_result r{};
         r.struct_size = sizeof r;
         r.z = const_cast<float*>(in.z.data());
@@ -482,7 +485,9 @@ hmdtrack_status hmdtrack_live_start(hmdtrack_live* live) {
         r.z_capacity = static_cast<std::uint32_t>(in.z_dim);
         r.y_capacity = r.log_sigma_capacity = static_cast<std::uint32_t>(in.y_dim);
         copy_live_fields(in, &r);
+        t_delivering = live;  // (a C callback does not throw)
         callback(&r, user);
+        t_delivering = nullptr;
       });
     }
     live->tracker->start();
@@ -491,15 +496,32 @@ hmdtrack_status hmdtrack_live_start(hmdtrack_live* live) {
   });
 }
 
+/// Refuses a call that would wait for the pipeline thread from that thread: the handle's own result callback.
+void not_from_own_callback(const hmdtrack_live* live) {
+  if (t_delivering == live) {
+    throw CError{HMDTRACK_ERROR_STATE, "called from this handle's own result callback, on the pipeline thread it would "
+                                       "have to wait for: call it from another thread"};
+  }
+}
+
 hmdtrack_status hmdtrack_live_stop(hmdtrack_live* live) {
   return guarded(__func__, [&] {
-    require(live, "live")->tracker->stop();
+    not_from_own_callback(require(live, "live"));
+    live->tracker->stop();
+    live->stopped = true;
     return HMDTRACK_OK;
   });
 }
 
 void hmdtrack_live_destroy(hmdtrack_live* live) {
   if (live == nullptr) return;
+  if (t_delivering == live) {  // refused, nothing freed: hmdtrack_last_error() says why
+    guarded(__func__, [&] {
+      not_from_own_callback(live);
+      return HMDTRACK_OK;
+    });
+    return;
+  }
   try {
     live->tracker->stop();
   } catch (...) {

@@ -3,6 +3,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <future>
 #include <limits>
 #include <optional>
@@ -183,6 +185,10 @@ struct LiveTracker::Impl {
   std::vector<std::shared_ptr<ResultSink>> sinks;
   std::thread pipeline;
   std::thread inference;
+  // The pipeline thread's id once it runs: the callback and the sinks run on it, and it cannot wait for itself.
+  std::atomic<std::thread::id> pipeline_id{};
+  std::atomic<bool> started{false};  // start() succeeded
+  std::atomic<bool> stopped{false};  // stop() was called: a tracker starts once
   std::atomic<bool> finished{false};
   std::atomic<bool> new_session{false};  // reset_session(): the inference thread resets before its next run
   std::atomic<bool> neutral_hold{false};  // set_neutral_hold(): the sets staged from now on are a hold's
@@ -444,13 +450,30 @@ LiveTracker::LiveTracker(std::unique_ptr<FrameSource> source, const std::filesys
   impl_ = std::make_unique<Impl>(std::move(source), model, options);
 }
 
-LiveTracker::~LiveTracker() { stop(); }
+LiveTracker::~LiveTracker() {
+  if (std::this_thread::get_id() == impl_->pipeline_id.load()) {
+    // It cannot join the thread it runs on, and freeing what that thread is using would crash later, elsewhere.
+    std::fputs("hmdtrack: a LiveTracker destroyed from its own result callback or sink, on its pipeline thread, which "
+               "it would have to wait for: destroy it from another thread\n",
+               stderr);
+    std::abort();
+  }
+  stop();
+}
 
-void LiveTracker::on_result(std::function<void(const LiveResult&)> callback) { impl_->callback = std::move(callback); }
-void LiveTracker::add_sink(std::shared_ptr<ResultSink> sink) { impl_->sinks.push_back(std::move(sink)); }
+// The pipeline thread reads both without a lock: they are set before start(), once.
+void LiveTracker::on_result(std::function<void(const LiveResult&)> callback) {
+  if (impl_->started || impl_->stopped) throw Error("LiveTracker: on_result() is set before start()");
+  impl_->callback = std::move(callback);
+}
+void LiveTracker::add_sink(std::shared_ptr<ResultSink> sink) {
+  if (impl_->started || impl_->stopped) throw Error("LiveTracker: add_sink() is called before start()");
+  impl_->sinks.push_back(std::move(sink));
+}
 
 void LiveTracker::start() {
   Impl& d = *impl_;
+  if (d.stopped) throw Error("LiveTracker: stopped; a tracker starts once (make a new one to track again)");
   // (either thread: a start() that failed after the inference thread began leaves it for stop())
   if (d.pipeline.joinable() || d.inference.joinable()) throw Error("LiveTracker: already started");
   // ONNX Runtime's first runs allocate and plan, some of it per thread (a first run on a new thread
@@ -484,6 +507,7 @@ void LiveTracker::start() {
   // The pipeline thread and the source's threads inherit the CPUs left to them from this thread.
   RunThisThreadOn rest(d.placement.rest);
   d.pipeline = std::thread([&d] {
+    d.pipeline_id = std::this_thread::get_id();
     detail::name_this_thread("hmdtrack-sync");
     d.run();
   });
@@ -491,10 +515,16 @@ void LiveTracker::start() {
     d.capture.push(std::move(frame));
     d.bell.ring();
   });
+  d.started = true;
 }
 
 void LiveTracker::stop() {
   Impl& d = *impl_;
+  if (std::this_thread::get_id() == d.pipeline_id.load()) {
+    throw Error("LiveTracker: stop() from its own result callback or sink, on the pipeline thread, which it would "
+                "have to wait for: stop it from another thread");
+  }
+  d.stopped = true;
   // Phase one: nothing produces or consumes any more ...
   d.capture.close();  // a source blocked on a full queue returns, the pipeline thread ends its staging
   d.bell.ring();
@@ -502,6 +532,7 @@ void LiveTracker::stop() {
   // The pipeline thread delivers what is still in the encoder (a slot it waits for comes back after
   // at most one encoder run) and closes the staged-set queue; the inference thread ends after it.
   if (d.pipeline.joinable()) d.pipeline.join();
+  d.pipeline_id = std::thread::id{};  // ended and joined: its id may be another thread's from now on
   d.ready_slots.close();  // (the pipeline thread closes it when it ends; here also when it never ran)
   if (d.inference.joinable()) d.inference.join();
   d.results.close();
