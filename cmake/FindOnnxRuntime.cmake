@@ -23,7 +23,16 @@ if(ONNXRUNTIME_ROOT AND NOT IS_ABSOLUTE "${ONNXRUNTIME_ROOT}")
   unset(_ort_cwd)
 endif()
 
+# find_path/find_library keep what they found in the cache: a build folder configured again with another root (a
+# CUDA or TensorRT build in place of the CPU one) must look again, not keep the first one's.
+if(NOT "${ONNXRUNTIME_ROOT}" STREQUAL "${_OnnxRuntime_SEARCHED_ROOT}")
+  unset(OnnxRuntime_INCLUDE_DIR CACHE)
+  unset(OnnxRuntime_LIBRARY CACHE)
+endif()
+set(_OnnxRuntime_SEARCHED_ROOT "${ONNXRUNTIME_ROOT}" CACHE INTERNAL "the ONNXRUNTIME_ROOT the cached paths were found in")
+
 if(ONNXRUNTIME_ROOT)
+  set(_ort_where "in ONNXRUNTIME_ROOT=${ONNXRUNTIME_ROOT} (include/ and lib/ were looked in)")
   find_path(OnnxRuntime_INCLUDE_DIR onnxruntime_c_api.h
             PATHS "${ONNXRUNTIME_ROOT}/include"
             PATH_SUFFIXES onnxruntime onnxruntime/core/session
@@ -32,6 +41,7 @@ if(ONNXRUNTIME_ROOT)
                PATHS "${ONNXRUNTIME_ROOT}/lib" "${ONNXRUNTIME_ROOT}/lib64"
                NO_DEFAULT_PATH)
 else()
+  set(_ort_where "installed system-wide (no ONNXRUNTIME_ROOT was given)")
   find_path(OnnxRuntime_INCLUDE_DIR onnxruntime_c_api.h
             PATH_SUFFIXES onnxruntime onnxruntime/core/session)
   find_library(OnnxRuntime_LIBRARY NAMES onnxruntime)
@@ -47,7 +57,8 @@ include(FindPackageHandleStandardArgs)
 find_package_handle_standard_args(OnnxRuntime
   REQUIRED_VARS OnnxRuntime_LIBRARY OnnxRuntime_INCLUDE_DIR
   REASON_FAILURE_MESSAGE
-    "Set ONNXRUNTIME_ROOT to a folder with include/ and lib/ of an ONNX Runtime build, install one system-wide, or run `make setup` to assemble one in .deps/onnxruntime (see DEVELOPERS.md).")
+    "no ONNX Runtime ${_ort_where}. Set ONNXRUNTIME_ROOT to a folder with include/ and lib/ of an ONNX Runtime build or install one system-wide (in the hmdtrack source tree, `make setup` assembles one in .deps/onnxruntime, see DEVELOPERS.md).")
+unset(_ort_where)
 
 if(OnnxRuntime_FOUND AND NOT TARGET OnnxRuntime::OnnxRuntime)
   get_filename_component(OnnxRuntime_LIBRARY_DIR "${OnnxRuntime_LIBRARY}" DIRECTORY)

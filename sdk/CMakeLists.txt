@@ -30,6 +30,8 @@ target_include_directories(hmdtrack
   PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
   PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_compile_definitions(hmdtrack PRIVATE HMDTRACK_VERSION="${PROJECT_VERSION}")
+# The C++ headers use std::filesystem and std::optional: a consumer compiles them as C++17 at least.
+target_compile_features(hmdtrack PUBLIC cxx_std_17)
 target_compile_options(hmdtrack PRIVATE -Wall -Wextra -Wpedantic -Wshadow)
 target_link_libraries(hmdtrack
   PUBLIC OnnxRuntime::OnnxRuntime
@@ -84,8 +86,10 @@ if(HMDTRACK_INSTALL)
   set(_hmd_cmake_dir "${CMAKE_INSTALL_LIBDIR}/cmake/hmdtrack")
   install(TARGETS hmdtrack EXPORT hmdtrackTargets ARCHIVE DESTINATION "${CMAKE_INSTALL_LIBDIR}")
   if(HMDTRACK_BUILD_C_API)
-    # Found at run time beside libonnxruntime where this build found it; an integrator shipping both sets its own.
-    set_target_properties(hmdtrack_c PROPERTIES INSTALL_RPATH "${HMDTRACK_RPATH}")
+    # libonnxruntime.so.1 is found at run time beside the library itself ($ORIGIN: an integrator shipping both puts
+    # them in one folder), then where this build found it. (A program's own RUNPATH does not reach a library's
+    # dependencies: only the library's does, or LD_LIBRARY_PATH.)
+    set_target_properties(hmdtrack_c PROPERTIES INSTALL_RPATH "$ORIGIN;${HMDTRACK_RPATH}")
     install(TARGETS hmdtrack_c EXPORT hmdtrackTargets LIBRARY DESTINATION "${CMAKE_INSTALL_LIBDIR}")
   endif()
   install(DIRECTORY include/hmdtrack DESTINATION "${CMAKE_INSTALL_INCLUDEDIR}")

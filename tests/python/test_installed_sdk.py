@@ -7,7 +7,9 @@ the installed C ABI (libhmdtrack_c.so.1), giving the same."""
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
+from pathlib import Path
 
 import hmdtrack
 import numpy as np
@@ -137,14 +139,37 @@ def test_a_c_only_cmake_project_links_the_c_abi_through_the_package(installed, t
 
 
 def test_an_integrators_own_onnxruntime_root_is_the_one_the_package_looks_in(installed, tmp_path):
-    # An ONNXRUNTIME_ROOT without ONNX Runtime: the package does not fall back on the one it was built with.
+    # An ONNXRUNTIME_ROOT without ONNX Runtime: the package does not fall back on the one it was built with, not
+    # even in a build folder that found that one before (find_library's cache).
+    args = ("-S", str(REPO / "samples" / "cpp"), "-B", str(tmp_path / "b"), "-G", "Ninja",
+            f"-DCMAKE_PREFIX_PATH={installed / 'prefix'}")
+    assert onnxruntime_found(cmake(*args, env=integrator_env()))
     empty = tmp_path / "no-onnxruntime"
     (empty / "include").mkdir(parents=True)
     (empty / "lib").mkdir()
-    configured = cmake("-S", str(REPO / "samples" / "cpp"), "-B", str(tmp_path / "b"), "-G", "Ninja",
-                       f"-DCMAKE_PREFIX_PATH={installed / 'prefix'}", env=integrator_env(ONNXRUNTIME_ROOT=str(empty)))
+    configured = cmake(*args, env=integrator_env(ONNXRUNTIME_ROOT=str(empty)))
     assert configured.returncode != 0
-    assert "Set ONNXRUNTIME_ROOT to a folder with include/ and lib/" in configured.stdout + configured.stderr
+    said = " ".join((configured.stdout + configured.stderr).split())  # CMake wraps its messages
+    assert f"no ONNX Runtime in ONNXRUNTIME_ROOT={empty} (include/ and lib/ were looked in)" in said, said
+    assert "hmdtrack needs OnnxRuntime, which was not found" in said
+
+
+def test_the_c_library_finds_an_onnxruntime_shipped_beside_it(installed, tmp_path):
+    # A program's own RUNPATH does not reach a library's dependencies: the library's does, and it starts with
+    # $ORIGIN, so an integrator shipping libhmdtrack_c and libonnxruntime in one folder needs no LD_LIBRARY_PATH.
+    library = installed / "prefix" / "lib" / "libhmdtrack_c.so.1"
+    dynamic = subprocess.run(["readelf", "-d", str(library)], capture_output=True, text=True, check=True).stdout
+    runpath = next(line for line in dynamic.splitlines() if "RUNPATH" in line)
+    assert "[$ORIGIN:" in runpath, runpath
+    ship = tmp_path / "ship"
+    ship.mkdir()
+    shutil.copy(library, ship / library.name)
+    cache = (BUILD / "CMakeCache.txt").read_text().splitlines()
+    ort = next(line.split("=", 1)[1] for line in cache if line.startswith("OnnxRuntime_LIBRARY:"))
+    shutil.copy(os.path.realpath(ort), ship / "libonnxruntime.so.1")
+    resolved = subprocess.run(["ldd", str(ship / library.name)], capture_output=True, text=True, check=True).stdout
+    line = next(line for line in resolved.splitlines() if "libonnxruntime.so.1" in line)
+    assert f"=> {ship / 'libonnxruntime.so.1'}" in line, resolved
 
 
 def onnxruntime_found(configured: subprocess.CompletedProcess) -> str:
