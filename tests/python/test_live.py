@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import re
 import socket
+import subprocess
+import sys
 import threading
 
 import hmdtrack
@@ -146,6 +148,13 @@ def test_the_sdk_reads_the_calibration_tools_file_and_crops_with_it(tmp_path, re
     bad.write_text(path.read_text().replace("x: 8", "x: 90", 1))
     with pytest.raises(hmdtrack.Error, match="crop"):
         hmdtrack.Tracker(str(real_recording), str(default_model), calibration=str(bad))
+    # hmdtrack run says that the bundled model, trained on whole images, was not trained on such crops.
+    run = subprocess.run([sys.executable, "-m", "hmdtrack", "run", "--recording", str(real_recording), "--model",
+                          str(default_model), "--calibration", str(path), "--quiet"], capture_output=True, text=True,
+                         timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert (f"was trained by hmdtrack train, on each camera's whole image; the crop boxes of {path} show it another "
+            f"view of the face") in run.stderr
     # Made at twice the mouth camera's resolution, its box still lies inside the camera's images: refused all the same.
     mouth = reader.cameras[[c.role for c in reader.cameras].index("mouth")]
     text = path.read_text()

@@ -72,6 +72,18 @@ def _v4l2_cameras(args: argparse.Namespace, command: str) -> list[dict] | None:
              "format": args.v4l2_format, "rate_hz": str(args.v4l2_fps)} for role, device in devices.items()]
 
 
+def _trained_on_whole_images(model: Path) -> bool:
+    """Whether a package's encoder was trained on its cameras' whole images: every package `hmdtrack export` writes
+    (hmdtrack train takes the recordings' frames uncropped, hmdtrack_models.data)."""
+    import json
+
+    try:
+        manifest = json.loads((Path(model) / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return False  # the tracker read it; an unreadable one was refused before this
+    return (manifest.get("producer") or {}).get("tool") == "hmdtrack_models.export"
+
+
 def _run(args: argparse.Namespace) -> int:
     osc = None
     if args.osc is not None:
@@ -112,6 +124,10 @@ def _run(args: argparse.Namespace) -> int:
     if not tracker.model_trained:
         print(f"note: model '{tracker.model_name}' is an untrained model (random weights): z is not meaningful yet",
               file=sys.stderr)
+    if args.calibration is not None and _trained_on_whole_images(args.model):
+        print(f"note: model '{tracker.model_name}' was trained by hmdtrack train, on each camera's whole image; the "
+              f"crop boxes of {args.calibration} show it another view of the face, which it was not trained for (run "
+              f"it without --calibration; docs/calibration.md, the crop box)", file=sys.stderr)
     referenced = tracker.session_reference
     if referenced and args.recording and tracker.source_neutral_hold_end is not None:
         print(f"neutral hold: the recording's, until {tracker.source_neutral_hold_end} ns (metadata "
