@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import glob
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -183,6 +184,50 @@ def _rois(items: list[str]) -> dict:
     return rois
 
 
+def _check_output(path: Path | None, option: str, folder: bool) -> None:
+    """Refuses an output the command could not write, before it computes anything: a file where a folder goes or
+    a folder where a file goes, or a place whose parent folder does not exist."""
+    if path is None:
+        return
+    if folder:
+        if path.exists() and not path.is_dir():
+            raise CalibrationError(f"{option} {path}: a file, not a folder")
+    elif path.is_dir():
+        raise CalibrationError(f"{option} {path}: a folder, not a file")
+    elif not path.parent.is_dir():
+        raise CalibrationError(f"{option} {path}: no folder {path.parent}")
+
+
+# A headset camera whose board residuals are this large, or that the calibration puts this far from its design
+# pose (the headset's sensor.yaml T_BS), was fit to something other than the board as given: a wrong board size
+# or rig frame, or another camera's lens. Well calibrated, the residuals are a fraction of a pixel and a headset
+# slips by millimetres and a degree or two (docs/calibration.md).
+IMPLAUSIBLE_RMS_PX = 5.0
+IMPLAUSIBLE_OFFSET_MM = 30.0
+IMPLAUSIBLE_OFFSET_DEG = 15.0
+
+
+def _refuse_implausible(session, result) -> None:
+    from .geometry import rotation_angle_deg
+
+    problems = []
+    for role, c in result.cameras.items():
+        rms = c.residuals.get("rms")
+        nominal = session.nominal[role]
+        offset_mm = float(1e3 * np.linalg.norm(c.T_head_cam[:3, 3] - nominal[:3, 3]))
+        offset_deg = rotation_angle_deg(c.T_head_cam[:3, :3], nominal[:3, :3])
+        if rms is not None and rms > IMPLAUSIBLE_RMS_PX:
+            problems.append(f"{role}: residual rms {rms:.1f} px (above {IMPLAUSIBLE_RMS_PX:g})")
+        if offset_mm > IMPLAUSIBLE_OFFSET_MM or offset_deg > IMPLAUSIBLE_OFFSET_DEG:
+            problems.append(f"{role}: {offset_mm:.1f} mm and {offset_deg:.1f}° from its design pose (sensor.yaml "
+                            f"T_BS; above {IMPLAUSIBLE_OFFSET_MM:g} mm or {IMPLAUSIBLE_OFFSET_DEG:g}°)")
+    if problems:
+        raise CalibrationError("the calibration does not fit the recording, so nothing was written: "
+                               + "; ".join(problems) + ". Check the board (--board, its square and marker sizes), "
+                               "that the rig file's frame is the head poses' frame, and the headset cameras' "
+                               "intrinsics (--intrinsics)")
+
+
 def _extrinsics(args) -> int:
     import hmdtrack
 
@@ -194,6 +239,10 @@ def _extrinsics(args) -> int:
     rois = _rois(args.roi)
     if args.method == "landmarks" and args.landmarks is None:
         raise CalibrationError("--method landmarks needs --landmarks FILE")
+    # Every output's place is checked before any work, so that a refused one leaves nothing half-written.
+    _check_output(args.out, "--out", folder=False)
+    _check_output(args.poses_out, "--poses-out", folder=True)
+    _check_output(args.report, "--report", folder=True)
     session = load_session(args.recording, board=_board(args.board), rig_file=args.rig, head_pose=args.head_pose,
                            intrinsics=_intrinsics_files(args.intrinsics), detect=args.method == "board",
                            progress=not args.json)
@@ -201,9 +250,8 @@ def _extrinsics(args) -> int:
         result = calibrate_board(session)
     else:
         result = calibrate_landmarks(session, read_landmarks(args.landmarks))
+    _refuse_implausible(session, result)
     cal = headset_calibration(session, result, rois)
-    if args.out:
-        write_headset_calibration(args.out, cal)
     if args.poses_out:
         args.poses_out.mkdir(parents=True, exist_ok=True)
         cols = [f"T_rig_cam_{r}{c}" for r in range(4) for c in range(4)]
@@ -234,6 +282,10 @@ def _extrinsics(args) -> int:
         from .report import write_report
 
         write_report(args.report, session, cal, result)
+    if args.out:  # last, beside its place and renamed: a file at --out is a whole calibration
+        partial = args.out.with_name(args.out.name + ".partial")
+        write_headset_calibration(partial, cal)
+        os.replace(partial, args.out)
     if args.json:
         print(json.dumps(doc))
     else:

@@ -94,7 +94,9 @@ def read_yaml(path: Path, what: str):
     except OSError as e:
         raise CalibrationError(f"{path}: cannot read the {what} ({e.strerror})") from None
     except (yaml.YAMLError, UnicodeDecodeError) as e:
-        raise CalibrationError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+        mark = getattr(e, "problem_mark", None)  # where the parser stopped, as the SDK's reader says it
+        where = f"{path}:{mark.line + 1}" if mark is not None else f"{path}"
+        raise CalibrationError(f"{where}: not valid YAML ({str(e).splitlines()[0]})") from None
 
 
 def load_rig(path: str | Path) -> dict[str, RigCamera]:

@@ -81,10 +81,23 @@ def load_session(recording: str | Path, *, board: Board | None = None, rig_file:
     if missing:
         raise CalibrationError(f"{rig_file or recording}: rig cameras {missing} are not in the recording "
                                f"(it has {sorted(names)})")
+    roles = {c.name: c.role for c in reader.cameras if c.role in hmdtrack.ROLES}
+    headset_named = [n for n in rig if n in roles]
+    if headset_named:
+        raise CalibrationError(f"{rig_file or recording}: rig cameras {headset_named} are headset cameras of "
+                               f"{recording} ({', '.join(f'{n}: role {roles[n]}' for n in headset_named)}); a rig "
+                               f"file names the rig's camera folders")
+    unknown = sorted(set(intrinsics or {}) - set(roles.values()))
+    if unknown:
+        raise CalibrationError(f"--intrinsics {', '.join(unknown)}: not a headset camera of {recording} (it has "
+                               f"{', '.join(sorted(roles.values()))})")
     headset, nominal, index = {}, {}, {n: names[n] for n in rig}
     for i, c in enumerate(reader.cameras):
         if c.role in hmdtrack.ROLES:
             model = (intrinsics or {}).get(c.role)
+            if model is not None and (model.width, model.height) != (c.width, c.height):
+                raise CalibrationError(f"--intrinsics {c.role}: calibrated at {model.width}x{model.height}, the "
+                                       f"recording's {c.role} camera ({c.name}) is {c.width}x{c.height}")
             headset[c.role] = model or CameraModel.from_intrinsics(c.width, c.height, c.intrinsics,
                                                                    c.distortion or [0, 0, 0, 0])
             nominal[c.role] = np.array(c.T_BS, np.float64).reshape(4, 4)

@@ -161,6 +161,8 @@ def render_view(mesh: Mesh, model: CameraModel, T_rig_cam: np.ndarray, rig: list
 
 
 def render_synthetic(args) -> Path:
+    if args.frames < 0:
+        raise CalibrationError(f"--frames must be 0 (every instant) or more, got {args.frames}")
     reader = hmdtrack.RecordingReader(str(args.recording))
     cal = read_headset_calibration(args.calibration)
     rig = load_rig(args.rig) if args.rig else rig_from_recording(reader)
@@ -175,7 +177,8 @@ def render_synthetic(args) -> Path:
         raise CalibrationError(f"{args.recording}: no tracked head pose (groundtruth/head_pose.csv); give --head-pose")
     mesh_dir = Path(args.mesh) if args.mesh else Path(args.recording) / "groundtruth" / "mesh"
     if not mesh_dir.is_dir():
-        raise CalibrationError(f"{mesh_dir}: no tracked mesh folder (one <timestamp>.ply per instant); give --mesh")
+        give = "" if args.mesh else "; give --mesh"
+        raise CalibrationError(f"{mesh_dir}: no tracked mesh folder (one <timestamp>.ply per instant){give}")
     index = {c.name: i for i, c in enumerate(reader.cameras)}
     missing = [n for n in rig if n not in index]
     if missing:

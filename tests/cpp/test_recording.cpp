@@ -144,6 +144,14 @@ TEST(Recording, WriterRefusesBadInput) {
   EXPECT_NE(error_of([&] { w.write_frame(0, 20, wrong.view()); }).find("expected 8x6 gray8"), std::string::npos);
   w.close();
   EXPECT_NE(error_of([&] { RecordingWriter again(tmp.path() / "rec", RecordingInfo{}); }).find("already holds a recording"), std::string::npos);
+  // An abandoned one has frames and no description: refused too, and said to be unfinished.
+  RecordingWriter left(tmp.path() / "left", RecordingInfo{});
+  left.add_camera(camera(CameraRole::mouth));
+  left.write_frame(0, 10, pattern(0).view());
+  left.abandon();
+  EXPECT_EQ(error_of([&] { RecordingWriter again(tmp.path() / "left", RecordingInfo{}); }),
+            (tmp.path() / "left").string() + ": already holds an unfinished recording (mav0/ without hmdtrack.yaml: a "
+            "writer that failed or was interrupted); refusing to overwrite it: remove it first");
 }
 
 TEST(Recording, AWriterDestroyedByAnExceptionLeavesNoDescriptionOneLeftOpenStillCloses) {

@@ -9,6 +9,7 @@ import json
 import subprocess
 import sys
 
+import hmdtrack
 import numpy as np
 import pytest
 
@@ -29,7 +30,7 @@ from hmdtrack_calibration.headset_file import (  # noqa: E402
     write_headset_calibration,
 )
 from hmdtrack_calibration.intrinsics import calibrate_intrinsics  # noqa: E402
-from hmdtrack_calibration.rigfile import load_rig, write_rig  # noqa: E402
+from hmdtrack_calibration.rigfile import load_rig, rig_from_recording, write_rig  # noqa: E402
 
 SIM_CALIBRATION = FIXTURES / "sim-calibration"
 
@@ -383,6 +384,54 @@ def test_cli_errors_name_the_problem(tmp_path):
                            str(tmp_path / "none*.png"), "--board", "chessboard:9x6:0.02"], capture_output=True,
                           text=True)
     assert proc.returncode == 1 and "no file matches" in proc.stderr
+
+
+def calibrate(*args):
+    return subprocess.run([sys.executable, "-m", "hmdtrack", "calibrate", *map(str, args)], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_extrinsics_refuses_inputs_that_do_not_fit_the_session_and_writes_nothing(tmp_path):
+    """A misnamed camera, intrinsics of another resolution, a rig file naming a headset camera, an output that
+    cannot be written: refused before any work. A board of the wrong size: the fit is refused (its residuals and
+    the poses far from the design), and no file is written."""
+    out = tmp_path / "headset.yaml"
+    base = ("extrinsics", "--recording", SIM_CALIBRATION, "--out", out)
+    intrinsics = tmp_path / "mouth.json"
+    intrinsics.write_text(json.dumps({"width": 400, "height": 400, "fx": 200, "fy": 200, "cx": 199.5, "cy": 199.5,
+                                      "dist": [0, 0, 0, 0]}))
+    proc = calibrate(*base, "--intrinsics", f"mouht={intrinsics}")
+    assert proc.returncode == 1 and "--intrinsics mouht: not a headset camera of" in proc.stderr, proc.stderr
+    proc = calibrate(*base, "--intrinsics", f"mouth={intrinsics}")
+    assert proc.returncode == 1 and "--intrinsics mouth: calibrated at 400x400, the recording's mouth camera" in \
+        proc.stderr, proc.stderr
+    reader = hmdtrack.RecordingReader(str(SIM_CALIBRATION))
+    rig = rig_from_recording(reader)
+    mouth_folder = next(c.name for c in reader.cameras if c.role == "mouth")
+    first = next(iter(rig.values()))
+    write_rig(tmp_path / "rig.yaml", {**rig, mouth_folder: type(first)(mouth_folder, first.model, first.T_rig_cam)})
+    proc = calibrate(*base, "--rig", tmp_path / "rig.yaml")
+    assert proc.returncode == 1 and f"rig cameras ['{mouth_folder}'] are headset cameras" in proc.stderr, proc.stderr
+    (tmp_path / "taken").write_text("a file")
+    proc = calibrate(*base, "--poses-out", tmp_path / "taken")
+    assert proc.returncode == 1 and "--poses-out" in proc.stderr and "a file, not a folder" in proc.stderr
+    proc = calibrate(*base[:-1], tmp_path / "no" / "headset.yaml")
+    assert proc.returncode == 1 and f"no folder {tmp_path / 'no'}" in proc.stderr
+    proc = calibrate(*base, "--board", "charuco:9x7:0.0075:0.00525")  # squares of 7.5 mm where they are 7
+    assert proc.returncode == 1 and "the calibration does not fit the recording, so nothing was written" in \
+        proc.stderr, proc.stderr
+    assert "from its design pose" in proc.stderr or "residual rms" in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mouth.json", "rig.yaml", "taken"]  # nothing written
+
+
+def test_render_synthetic_and_the_yaml_reader_name_their_problem(tmp_path):
+    proc = calibrate("render-synthetic", "--recording", SIM_CALIBRATION, "--calibration", tmp_path / "none.yaml",
+                     "--out", tmp_path / "s", "--frames", "-1")
+    assert proc.returncode == 1 and "--frames must be 0 (every instant) or more, got -1" in proc.stderr
+    cut = tmp_path / "cut.yaml"
+    cut.write_text("format: hmdtrack-headset-calibration\nversion: 1\ncameras:\n  mouth: {resolution: [200, 200\n")
+    with pytest.raises(CalibrationError, match=r"cut.yaml:5: not valid YAML"):
+        read_headset_calibration(cut)
 
 
 # ---- synthetic headset views from the rig ------------------------------------------------------------

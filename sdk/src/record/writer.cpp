@@ -117,8 +117,13 @@ RecordingWriter::RecordingWriter(const fs::path& root, RecordingInfo info) : imp
   if (info.domain != "real" && info.domain != "synthetic") {
     throw Error("RecordingWriter: domain must be 'real' or 'synthetic', got '" + info.domain + "'");
   }
-  if (fs::exists(root / detail::kRecordingFile) || fs::exists(root / detail::kBodyFolder)) {
+  if (fs::exists(root / detail::kRecordingFile)) {
     throw Error(root.string() + ": already holds a recording; refusing to overwrite it");
+  }
+  if (fs::exists(root / detail::kBodyFolder)) {
+    throw Error(root.string() + ": already holds an unfinished recording (" + detail::kBodyFolder + "/ without " +
+                detail::kRecordingFile + ": a writer that failed or was interrupted); refusing to overwrite it: "
+                "remove it first");
   }
   fs::create_directories(root / detail::kBodyFolder);
   impl_->root = root;
