@@ -24,12 +24,13 @@ if(ONNXRUNTIME_ROOT AND NOT IS_ABSOLUTE "${ONNXRUNTIME_ROOT}")
 endif()
 
 # find_path/find_library keep what they found in the cache: a build folder configured again with another root (a
-# CUDA or TensorRT build in place of the CPU one) must look again, not keep the first one's.
-if(NOT "${ONNXRUNTIME_ROOT}" STREQUAL "${_OnnxRuntime_SEARCHED_ROOT}")
+# CUDA or TensorRT build in place of the CPU one) must look again, not keep the first one's. Configured again
+# with none (a root that came from the environment), it keeps what it found.
+if(ONNXRUNTIME_ROOT AND NOT "${ONNXRUNTIME_ROOT}" STREQUAL "${_OnnxRuntime_SEARCHED_ROOT}")
   unset(OnnxRuntime_INCLUDE_DIR CACHE)
   unset(OnnxRuntime_LIBRARY CACHE)
+  set(_OnnxRuntime_SEARCHED_ROOT "${ONNXRUNTIME_ROOT}" CACHE INTERNAL "the ONNXRUNTIME_ROOT the cached paths came from")
 endif()
-set(_OnnxRuntime_SEARCHED_ROOT "${ONNXRUNTIME_ROOT}" CACHE INTERNAL "the ONNXRUNTIME_ROOT the cached paths were found in")
 
 if(ONNXRUNTIME_ROOT)
   set(_ort_where "in ONNXRUNTIME_ROOT=${ONNXRUNTIME_ROOT} (include/ and lib/ were looked in)")

@@ -34,16 +34,20 @@ def add_parser(sub) -> None:
 
     ext = csub.add_parser("extrinsics", help="T_head_cam of each headset camera, σ, residuals and crop boxes")
     ext.add_argument("--recording", type=Path, required=True, help="rig and headset cameras in one recording")
-    ext.add_argument("--method", choices=("board", "landmarks"), default="board")
+    ext.add_argument("--method", choices=("board", "landmarks"), default="board",
+                     help="board: the headset cameras' views of the board the rig tracks (default); landmarks: "
+                          "2D-3D correspondences of face points (needs --landmarks)")
     ext.add_argument("--rig", type=Path, help="rig calibration (hmdtrack-rig YAML or Kalibr camchain); "
                                               "default: the recording's rig cameras")
     ext.add_argument("--head-pose", type=Path, help="tracked head pose table; default: groundtruth/head_pose.csv")
     ext.add_argument("--intrinsics", action="append", default=[], metavar="ROLE=FILE",
-                     help="a headset camera's intrinsics from `calibrate intrinsics --out`; default: sensor.yaml")
+                     help="a headset camera's intrinsics from `calibrate intrinsics --out` (once per camera); "
+                          "default: sensor.yaml")
     ext.add_argument("--board", help="board spec (as for intrinsics)")
     ext.add_argument("--landmarks", type=Path, help="landmarks method: '#timestamp [ns],camera,u,v,x,y,z' CSV")
     ext.add_argument("--roi", action="append", default=[], metavar="ROLE:X,Y,Z,R",
-                     help="region of interest of a camera's crop box, a sphere in the head frame (m)")
+                     help="region of interest of a camera's crop box, a sphere in the head frame (m; once per "
+                          "camera; defaults in docs/calibration.md)")
     ext.add_argument("--out", type=Path, help="write the headset calibration file (YAML)")
     ext.add_argument("--poses-out", type=Path, help="write T_rig_cam per instant for each camera (CSV) here")
     ext.add_argument("--report", type=Path, help="also write the report (PNG + index.html) to this folder")

@@ -101,10 +101,14 @@ def calibrate_intrinsics(views: dict[str, Detection], board: Board, size: tuple[
     ambiguous = [f for f in others if abs(f / K[0, 0] - 1) > MAX_FOCAL_SIGMA]
     if ambiguous or spread < MIN_TILT_SPREAD_DEG:
         found = ", ".join(f"{f:.1f}" for f in [K[0, 0], *ambiguous])
+        if spread < MIN_TILT_SPREAD_DEG:
+            advice = f"tilt the board by at least {MIN_TILT_SPREAD_DEG:.0f}° in different directions"
+        else:  # tilted enough: what is missing is perspective, a board small in the view or a narrow lens
+            advice = ("the views show too little perspective: bring the board closer, so that it fills more of "
+                      "the image, and tilt it more steeply")
         raise CalibrationError(
             f"degenerate views: over {len(usable)} views the focal length is not determined (fits equally well "
-            f"at fx = {found} px; the board's orientation varies by {spread:.1f}°); tilt the board by at least "
-            f"{MIN_TILT_SPREAD_DEG:.0f}° in different directions")
+            f"at fx = {found} px; the board's orientation varies by {spread:.1f}°); {advice}")
     if not np.isfinite(rel) or rel > MAX_FOCAL_SIGMA:
         raise CalibrationError(
             f"too uncertain: over {len(usable)} views the focal length's relative σ is {100 * rel:.1f} % (limit "

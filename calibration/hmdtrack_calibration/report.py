@@ -13,6 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from .errors import CalibrationError
 from .extrinsics import ExtrinsicsResult, check_calibration
 from .headset_file import HeadsetCalibration
 from .session import Session
@@ -22,9 +23,15 @@ RESIDUAL_GAIN = 30  # residual arrows on the coverage maps are drawn this many t
 
 def write_report(out: str | Path, session: Session, cal: HeadsetCalibration, result: ExtrinsicsResult | None) -> Path:
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    if result is None:
+    checked = result is None  # a file checked against another recording than the one it was made from
+    if checked:
         result = check_calibration(session, {r: c.T_head_cam for r, c in cal.cameras.items()})
+        unseen = [r for r in cal.cameras if not len(_residuals(result, r))]
+        if unseen:
+            raise CalibrationError(f"{session.recording}: no usable view of the board by {', '.join(unseen)} (a board "
+                                   f"seen by the rig and that camera at one instant): nothing to check the "
+                                   f"calibration against")
+    out.mkdir(parents=True, exist_ok=True)
     roles = list(cal.cameras)
     figures = [("Residuals per view", _per_view(out, session, result, roles)),
                ("Residuals per camera", _histograms(out, session, result, roles)),
@@ -49,6 +56,12 @@ def write_report(out: str | Path, session: Session, cal: HeadsetCalibration, res
             rejected.append(f"<li>{role}: {n_out} corners rejected as outliers</li>")
     for k, why in sorted(result.instants_rejected.items()):
         rejected.append(f"<li>instant {k}: {html.escape(why)}</li>")
+    made, here, note = "", "", ""
+    if checked:  # which figures are the file's and which this recording's
+        made, here = "<sup>*</sup>", "<sup>†</sup>"
+        note = ("<p><sup>*</sup> from the session the calibration was made on (the file's own figures); "
+                "<sup>†</sup> on this recording, under the file's poses: well above the file's own residuals, the "
+                "calibration does not fit this session.</p>")
     page = f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>hmdtrack calibration report</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}table{{border-collapse:collapse}}
@@ -56,8 +69,9 @@ td,th{{border:1px solid #ccc;padding:4px 8px;text-align:right}}img{{max-width:10
 <h1>Headset calibration report</h1>
 <p>Recording <code>{html.escape(session.recording)}</code>, headset <code>{html.escape(cal.headset_id)}</code>,
 method <b>{html.escape(cal.method or result.method)}</b>, {len(session.instants)} instants.</p>
-<table><tr><th>camera</th><th>views used</th><th>views rejected</th><th>residual RMS (px)</th>
-<th>σ rotation x, y, z (°)</th><th>σ translation x, y, z (mm)</th><th>crop x, y, w×h</th></tr>
+{note}
+<table><tr><th>camera</th><th>views used{made}</th><th>views rejected{made}</th><th>residual RMS (px){here}</th>
+<th>σ rotation x, y, z (°){made}</th><th>σ translation x, y, z (mm){made}</th><th>crop x, y, w×h</th></tr>
 {''.join(rows)}</table>
 <h2>Rejected</h2><ul>{''.join(rejected) or '<li>nothing</li>'}</ul>
 {''.join(f'<h2>{html.escape(t)}</h2><img src="{f}">' for t, f in figures)}

@@ -371,7 +371,17 @@ def test_extrinsics_cli_on_the_bundled_session(tmp_path):
                            str(SIM_CALIBRATION), "--calibration", str(out), "--out", str(tmp_path / "r2")],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
-    assert "mouth" in (tmp_path / "r2" / "index.html").read_text()
+    page = (tmp_path / "r2" / "index.html").read_text()
+    assert "mouth" in page and "from the session the calibration was made on" in page
+    # Against a recording where no camera sees the board, there is nothing to report: refused, nothing written.
+    from hmdtrack_calibration.report import write_report
+    from hmdtrack_calibration.session import load_session
+
+    blind = load_session(SIM_CALIBRATION)
+    blind.detections.clear()  # the board found in no image, as in a session without one
+    with pytest.raises(CalibrationError, match="no usable view of the board by mouth, eye_left, eye_right"):
+        write_report(tmp_path / "r3", blind, cal, None)
+    assert not (tmp_path / "r3").exists()
 
 
 def test_cli_errors_name_the_problem(tmp_path):

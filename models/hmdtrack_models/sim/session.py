@@ -70,7 +70,7 @@ class SessionConfig:
         if self.slip_mm < 0 or self.slip_deg < 0:
             raise ValueError("--slip-mm and --slip-deg must not be negative")
         if not 0 <= self.rig <= 40:
-            raise ValueError("--rig must be within 0..40 cameras")
+            raise ValueError(f"--rig must be within 1..40 cameras, got {self.rig}")
         if self.rig and not (16 <= self.rig_width <= 4096 and 16 <= self.rig_height <= 4096):
             raise ValueError(f"--rig-size must be within 16x16..4096x4096, got {self.rig_width}x{self.rig_height}")
         if self.identity < 0:
