@@ -367,7 +367,13 @@ TEST(CApi, BadPushesAndCallsOfTheWrongStateAreRefused) {
   std::array<hmdtrack_camera, 3> odd = cameras;
   odd[1].format = 9;
   EXPECT_EQ(hmdtrack_live_create_push(odd.data(), 3, kModel.c_str(), &o, &live), HMDTRACK_ERROR_INVALID_ARGUMENT);
-  EXPECT_NE(last_error().find("pixel format 9"), std::string::npos) << last_error();
+  EXPECT_EQ(last_error(), "hmdtrack_live_create_push: cameras[1].format is 9, not a pixel format (0 gray8, 1 gray16, "
+                         "2 yuyv)");
+  odd = cameras;
+  odd[1].role = 7;
+  EXPECT_EQ(hmdtrack_live_create_push(odd.data(), 3, kModel.c_str(), &o, &live), HMDTRACK_ERROR_INVALID_ARGUMENT);
+  EXPECT_EQ(last_error(), "hmdtrack_live_create_push: cameras[1].role is 7, not a headset camera (0 mouth, 1 eye_left, "
+                         "2 eye_right)");
   odd = cameras;
   odd[0].width = 0;
   EXPECT_EQ(hmdtrack_live_create_push(odd.data(), 3, kModel.c_str(), &o, &live), HMDTRACK_ERROR_INVALID_ARGUMENT);
@@ -382,7 +388,7 @@ TEST(CApi, BadPushesAndCallsOfTheWrongStateAreRefused) {
   std::atomic<int> released{0};
   EXPECT_EQ(hmdtrack_live_push(live, 3, f.image.data(), f.image.size_bytes(), stride, f.timestamp, 0),
             HMDTRACK_ERROR_INVALID_ARGUMENT);
-  EXPECT_NE(last_error().find("role 3 is not a headset camera"), std::string::npos) << last_error();
+  EXPECT_NE(last_error().find("role is 3, not a headset camera"), std::string::npos) << last_error();
   EXPECT_EQ(hmdtrack_live_push_lent(live, -1, f.image.data(), f.image.size_bytes(), stride, f.timestamp, 0,
                                     count_release, &released),
             HMDTRACK_ERROR_INVALID_ARGUMENT);

@@ -111,24 +111,27 @@ hmdtrack_status guarded(const char* function, Body&& body) noexcept {
   }
 }
 
-CameraRole role_of(std::int32_t role) {
+/// `what`: the argument or field that holds it, for the message.
+CameraRole role_of(std::int32_t role, const std::string& what = "role") {
   switch (role) {
     case HMDTRACK_ROLE_MOUTH: return CameraRole::mouth;
     case HMDTRACK_ROLE_EYE_LEFT: return CameraRole::eye_left;
     case HMDTRACK_ROLE_EYE_RIGHT: return CameraRole::eye_right;
     default: break;
   }
-  invalid("role " + std::to_string(static_cast<long long>(role)) + " is not a headset camera (0 mouth, 1 eye_left, 2 eye_right)");
+  invalid(what + " is " + std::to_string(static_cast<long long>(role)) +
+          ", not a headset camera (0 mouth, 1 eye_left, 2 eye_right)");
 }
 
-hmdtrack::PixelFormat format_of(std::int32_t format) {
+hmdtrack::PixelFormat format_of(std::int32_t format, const std::string& what = "format") {
   switch (format) {
     case HMDTRACK_FORMAT_GRAY8: return hmdtrack::PixelFormat::gray8;
     case HMDTRACK_FORMAT_GRAY16: return hmdtrack::PixelFormat::gray16;
     case HMDTRACK_FORMAT_YUYV: return hmdtrack::PixelFormat::yuyv;
     default: break;
   }
-  invalid("pixel format " + std::to_string(static_cast<long long>(format)) + " is not one of 0 gray8, 1 gray16, 2 yuyv");
+  invalid(what + " is " + std::to_string(static_cast<long long>(format)) +
+          ", not a pixel format (0 gray8, 1 gray16, 2 yuyv)");
 }
 
 void check_size(std::size_t struct_size, std::size_t needed, const char* what) {
@@ -246,7 +249,8 @@ std::vector<Camera> headset_cameras(const Camera* cameras, std::size_t count, co
   std::vector<CameraRole> seen;
   for (std::size_t i = 0; i < count; ++i) {
     const Camera& c = cameras[i];
-    const CameraRole role = role_of(c.role);
+    const CameraRole role = role_of(c.role, "cameras[" + std::to_string(i) + "].role");
+    format_of(c.format, "cameras[" + std::to_string(i) + "].format");
     if (std::find(seen.begin(), seen.end(), role) != seen.end()) {
       invalid("cameras[" + std::to_string(i) + "]: role '" + std::string(hmdtrack::to_string(role)) + "' twice");
     }
