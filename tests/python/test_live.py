@@ -155,6 +155,16 @@ def test_the_sdk_reads_the_calibration_tools_file_and_crops_with_it(tmp_path, re
     assert run.returncode == 0, run.stderr
     assert (f"was trained by hmdtrack train, on each camera's whole image; the crop boxes of {path} show it another "
             f"view of the face") in run.stderr
+    assert f"crop boxes from {path}: mouth, eye_left, eye_right\n" in run.stderr
+    partial = tmp_path / "mouth-only.yaml"  # a file without the eyes' cameras: they keep their whole images, said so
+    text = path.read_text()
+    partial.write_text(text[:text.index("  eye_left:")])
+    run = subprocess.run([sys.executable, "-m", "hmdtrack", "run", "--recording", str(real_recording), "--model",
+                          str(default_model), "--calibration", str(partial), "--quiet"], capture_output=True, text=True,
+                         timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert (f"crop boxes from {partial}: mouth (eye_left, eye_right: the whole image; the file has no box for it)"
+            in run.stderr), run.stderr
     # Made at twice the mouth camera's resolution, its box still lies inside the camera's images: refused all the same.
     mouth = reader.cameras[[c.role for c in reader.cameras].index("mouth")]
     text = path.read_text()

@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import Error, LiveTracker, ModelPackage, onnxruntime_version, version
+from . import Error, HeadsetCalibration, LiveTracker, ModelPackage, onnxruntime_version, version
 from .dispatch import results
 
 PREVIEW_DIMS = 4  # z values shown per row by `run`
@@ -123,6 +123,12 @@ def _run(args: argparse.Namespace) -> int:
                                      loop=args.loop, **common)
     if not tracker.model_trained:
         print(f"note: model '{tracker.model_name}' is an untrained model (random weights): z is not meaningful yet",
+              file=sys.stderr)
+    if args.calibration is not None:
+        cropped = HeadsetCalibration.load(str(args.calibration)).crops
+        uncropped = [r for r in ("mouth", "eye_left", "eye_right") if r not in cropped]
+        print(f"crop boxes from {args.calibration}: {', '.join(cropped)}"
+              + (f" ({', '.join(uncropped)}: the whole image; the file has no box for it)" if uncropped else ""),
               file=sys.stderr)
     if args.calibration is not None and _trained_on_whole_images(args.model):
         print(f"note: model '{tracker.model_name}' was trained by hmdtrack train, on each camera's whole image; the "
