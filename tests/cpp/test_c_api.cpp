@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <array>
 #include <atomic>
+#include <cstddef>
 #include <cstring>
 #include <filesystem>
 #include <future>
@@ -426,6 +427,40 @@ TEST(CApi, BadPushesAndCallsOfTheWrongStateAreRefused) {
   EXPECT_EQ(hmdtrack_live_end_of_stream(live), HMDTRACK_ERROR_STATE);
   hmdtrack_live_destroy(live);
   EXPECT_EQ(hmdtrack_live_create_replay(kRecording.c_str(), 1, 0.0, kModel.c_str(), &o, &live), HMDTRACK_ERROR_INVALID_ARGUMENT);
+}
+
+TEST(CApi, StatsSayWhereFramesOnAnotherClockWentAndAnOldCallersStructIsLeftAsItWas) {
+  std::array<hmdtrack_camera, 3> cameras{};
+  const std::vector<Pushed> frames = recording_frames(cameras);
+  const hmdtrack_options o = one_thread();
+  hmdtrack_live* live = nullptr;
+  ASSERT_EQ(hmdtrack_live_create_push(cameras.data(), 3, kModel.c_str(), &o, &live), HMDTRACK_OK) << last_error();
+  ASSERT_EQ(hmdtrack_live_start(live), HMDTRACK_OK) << last_error();
+  // Two frames of one camera, the second stamped before the first (another clock), and no partner for either.
+  const Pushed& f = frames[0];
+  const int32_t stride = static_cast<int32_t>(f.image.stride());
+  ASSERT_EQ(hmdtrack_live_push(live, f.role, f.image.data(), f.image.size_bytes(), stride, f.timestamp, 0), HMDTRACK_OK);
+  ASSERT_EQ(hmdtrack_live_push(live, f.role, f.image.data(), f.image.size_bytes(), stride, f.timestamp - 1000, 0),
+            HMDTRACK_OK);
+  ASSERT_EQ(hmdtrack_live_end_of_stream(live), HMDTRACK_OK);
+  Buffers b;
+  EXPECT_EQ(hmdtrack_live_next(live, &b.r, 10'000'000'000), HMDTRACK_END) << last_error();
+  hmdtrack_live_stats stats{};
+  stats.struct_size = sizeof stats;
+  ASSERT_EQ(hmdtrack_live_stats_get(live, &stats), HMDTRACK_OK);
+  const auto k = static_cast<std::size_t>(f.role);
+  EXPECT_EQ(stats.delivered, 2u);
+  EXPECT_EQ(stats.out_of_order[k], 1u);
+  EXPECT_EQ(stats.flushed[k] + stats.unmatched[k], 1u);  // the first, left without partners at the end
+  EXPECT_EQ(stats.late, 0u);
+  // A caller built before out_of_order, flushed and late were appended: its struct ends at encode_ns.
+  hmdtrack_live_stats old{};
+  std::memset(&old, 0xAB, sizeof old);
+  old.struct_size = offsetof(hmdtrack_live_stats, out_of_order);
+  ASSERT_EQ(hmdtrack_live_stats_get(live, &old), HMDTRACK_OK) << last_error();
+  EXPECT_EQ(old.delivered, 2u);
+  EXPECT_EQ(old.late, 0xABABABABABABABABu);  // not written: beyond the caller's struct
+  hmdtrack_live_destroy(live);
 }
 
 TEST(CApi, AReplayedLiveTrackerGivesTheReplaysResults) {

@@ -284,6 +284,11 @@ typedef struct hmdtrack_live_stats {
   uint64_t pool_exhausted;   /**< frames lost because every buffer was in use */
   uint64_t unmatched[3];     /**< per role: frames the synchronizer found no partners for */
   uint64_t encode_ns;        /**< total encoder time of the results */
+  /* Appended to ABI 1's first form of the struct, which ended at encode_ns: written when struct_size holds
+     them (a library older than them leaves them as the caller set them). */
+  uint64_t out_of_order[3];  /**< per role: frames refused as not after that camera's previous one (another clock?) */
+  uint64_t flushed[3];       /**< per role: frames still waiting for partners when the stream ended */
+  uint64_t late;             /**< real-time replay: frames delivered more than 1 ms after their time */
 } hmdtrack_live_stats;
 
 HMDTRACK_C_API hmdtrack_status hmdtrack_live_stats_get(const hmdtrack_live* live, hmdtrack_live_stats* stats);

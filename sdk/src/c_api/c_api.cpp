@@ -65,9 +65,12 @@ void set_error(const char* function, const char* what) noexcept {
 constexpr std::size_t kOptionsSizeV1 = offsetof(hmdtrack_options, reserved0) + sizeof(std::int32_t);
 constexpr std::size_t kResultSizeV1 = offsetof(hmdtrack_result, reserved0) + sizeof(std::int32_t);
 constexpr std::size_t kStatsSizeV1 = offsetof(hmdtrack_live_stats, encode_ns) + sizeof(std::uint64_t);
+/// hmdtrack_live_stats grown by out_of_order, flushed and late.
+constexpr std::size_t kStatsSizeWithSync = offsetof(hmdtrack_live_stats, late) + sizeof(std::uint64_t);
 static_assert(kOptionsSizeV1 == sizeof(hmdtrack_options) && kResultSizeV1 == sizeof(hmdtrack_result) &&
-                  kStatsSizeV1 == sizeof(hmdtrack_live_stats),
-              "ABI 1's structs end on their last field: no padding a later field could hide in");
+                  kStatsSizeWithSync == sizeof(hmdtrack_live_stats) &&
+                  kStatsSizeV1 == offsetof(hmdtrack_live_stats, out_of_order),
+              "the structs end on their last field: no padding a later field could hide in");
 
 /// The longest single wait of next(): a longer timeout is waited in such slices (a deadline of now + INT64_MAX ns
 /// would overflow the clock).
@@ -626,6 +629,13 @@ hmdtrack_status hmdtrack_live_stats_get(const hmdtrack_live* live, hmdtrack_live
     stats->pool_exhausted = s.source.pool_exhausted;
     for (int k = 0; k < 3; ++k) stats->unmatched[k] = s.sync.unmatched[static_cast<std::size_t>(k)];
     stats->encode_ns = s.encode_ns;
+    if (stats->struct_size >= kStatsSizeWithSync) {  // a caller built against the first header has no room
+      for (std::size_t k = 0; k < 3; ++k) {
+        stats->out_of_order[k] = s.sync.out_of_order[k];
+        stats->flushed[k] = s.sync.flushed[k];
+      }
+      stats->late = s.source.late;
+    }
     return HMDTRACK_OK;
   });
 }
