@@ -90,7 +90,8 @@ int main(int argc, char** argv) {
 
   hmdtrack_options_init(&options, sizeof options);
   if (recording != NULL) {
-    options.lossless = !realtime; /* deterministic: every frame, at the tracker's pace */
+    /* Deterministic (not --realtime): every frame, at the tracker's pace, whatever options.lossless says. In real
+     * time the default (lossless 0) drops the oldest frames when the tracker falls behind, as live cameras would. */
     if (hmdtrack_live_create_replay(recording, realtime, 1.0, model, &options, &live) != HMDTRACK_OK) {
       return fail(hmdtrack_last_error()); /* names the file, field or device */
     }

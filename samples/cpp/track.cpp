@@ -88,7 +88,7 @@ int main(int argc, char** argv) {
     hmdtrack::LiveTracker tracker(std::move(source), model, options);
     const bool live = !devices.empty();
     const auto& session = tracker.manifest().session;
-    if (live && session && !session->reference_weight.empty()) {  // the model has a session reference
+    if (live && session && session->referenced()) {  // the model has a session reference
       std::fprintf(stderr, "hold a neutral face for a second: relax it and look straight ahead\n");
       tracker.hold_neutral_for(1s);  // in the cameras' time, from the first headset frame
     }
