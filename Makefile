@@ -130,7 +130,7 @@ test-tsan: setup
 	HMDTRACK_TEST_ORT_THREADS=1 TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1:suppressions=$(CURDIR)/tests/cpp/tsan.supp \
 	  $(BUILD)/tsan/tests/cpp/hmdtrack_tests --gtest_filter='FramePool*:BoundedQueue*:LiveTracker*:PushSource*:V4l2*:Sync*:Recorder*'
 	TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1:suppressions=$(CURDIR)/tests/cpp/tsan.supp \
-	  $(BUILD)/tsan/tests/cpp/hmdtrack_c_tests --gtest_filter='CApi.Pushed*:CApi.AReplayed*:CApi.BadPushes*'
+	  $(BUILD)/tsan/tests/cpp/hmdtrack_c_tests --gtest_filter='CApi.Pushed*:CApi.AReplayed*:CApi.BadPushes*:CApi.ALive*:CApi.Stats*'
 
 clean:
 	rm -rf $(BUILD)

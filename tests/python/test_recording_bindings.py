@@ -42,6 +42,21 @@ def test_round_trip_through_python(tmp_path):
     np.testing.assert_array_equal(values, [[1.5, 2.0], [-3.0, 0.25]])
 
 
+def test_sensor_yaml_numbers_are_floats_to_a_yaml_1_1_reader(tmp_path):
+    # PyYAML (Kalibr's reader of sensor.yaml) takes 4e-04 for a string; the writer's 4.0e-04 is a float to it.
+    yaml = pytest.importorskip("yaml")
+    cam = make_camera("mouth")
+    cam.intrinsics = [48.0, 48.0, 47.5, 47.5]
+    cam.distortion = [-0.22, 0.06, 4e-4, -3e-4, 1e21]
+    with hmdtrack.RecordingWriter(str(tmp_path / "r"), hmdtrack.RecordingInfo()) as w:
+        w.add_camera(cam)
+        w.write_frame(0, 1000, np.zeros((4, 6), np.uint8))
+    doc = yaml.safe_load((tmp_path / "r" / "mav0" / "cam0" / "sensor.yaml").read_text())
+    assert doc["distortion_coefficients"] == [-0.22, 0.06, 4e-4, -3e-4, 1e21]
+    assert all(isinstance(v, float) for v in doc["distortion_coefficients"])
+    assert hmdtrack.RecordingReader(str(tmp_path / "r")).cameras[0].distortion == [-0.22, 0.06, 4e-4, -3e-4, 1e21]
+
+
 def test_gray16_and_strided_arrays(tmp_path):
     with hmdtrack.RecordingWriter(str(tmp_path / "r"), hmdtrack.RecordingInfo()) as w:
         w.add_camera(make_camera("mouth", fmt="gray16"))

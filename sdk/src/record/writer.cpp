@@ -40,7 +40,12 @@ void write_text(const fs::path& path, const std::string& text) {
 std::string shortest(double v) {
   char buffer[32];
   auto [end, ec] = std::to_chars(buffer, buffer + sizeof buffer, v);
-  return std::string(buffer, end);
+  std::string text(buffer, end);
+  // YAML 1.1 readers (PyYAML, which Kalibr's and the EuRoC tools read sensor.yaml with) take a number with an
+  // exponent for a float only when its mantissa has a dot: 4e-04 is a string to them, 4.0e-04 a float.
+  const auto exponent = text.find('e');
+  if (exponent != std::string::npos && text.find('.') == std::string::npos) text.insert(exponent, ".0");
+  return text;
 }
 
 // Numbers as their shortest exact text (86.4, not 86.400000000000006).
