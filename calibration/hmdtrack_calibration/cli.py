@@ -113,6 +113,8 @@ def _intrinsics(args) -> int:
             raise CalibrationError(f"--images {args.images!r}: no file matches")
         if board is None:
             raise CalibrationError("--images needs --board")
+        if args.camera:
+            raise CalibrationError("--camera picks a camera of a --recording; --images are one camera's already")
         for p in paths:
             image = cv2.imread(p, cv2.IMREAD_GRAYSCALE)
             if image is None:

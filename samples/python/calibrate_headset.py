@@ -66,6 +66,9 @@ def main() -> int:
     except (CalibrationError, hmdtrack.Error) as e:
         print(f"calibrate_headset: {e}", file=sys.stderr)
         return 1
+    except OSError as e:  # the output's folder missing or not writable
+        print(f"calibrate_headset: {e.filename}: cannot write ({e.strerror})", file=sys.stderr)
+        return 1
     for role, camera in calibration.cameras.items():
         crop = camera.crop
         line = (f"{role}: {camera.views_used} views, rms {camera.residual_px['rms']:.3f} px, "

@@ -75,6 +75,8 @@ TEST(HeadsetCalibration, BadFilesNameTheField) {
       {replace(kGood, "flip: horizontal", "flip: sideways"), "flip"},
       {replace(kGood, "intrinsics: \\[100, 100", "intrinsics: [-100, 100"), "intrinsics"},
       {replace(kGood, "0.05, 0, 0, 0, 1\\]", "0.05, 0, 0, 1, 1]"), "T_head_cam"},
+      {replace(kGood, "T_head_cam: \\[1, 0, 0, 0, 0, 1, 0, -0.1", "T_head_cam: [2, 0, 0, 0, 0, 1, 0, -0.1"), "orthonormal"},
+      {replace(kGood, "T_head_cam: \\[1, 0, 0, 0, 0, 1, 0, -0.1", "T_head_cam: [-1, 0, 0, 0, 0, 1, 0, -0.1"), "mirror"},
       {replace(kGood, "    crop: \\{x: 0, y: 0, width: 200, height: 200\\}\n", ""), "crop"},
       {std::string(kGood).substr(0, 200), ""},  // truncated
       {"[unclosed", ""},

@@ -488,6 +488,20 @@ def test_render_synthetic_reproduces_the_simulators_synthetic_view(tmp_path):
             assert np.corrcoef(x[valid], y[valid])[0, 1] > floor[cam.role], cam.role
             assert np.median(np.abs(gain * x[valid] - y[valid])) < 15, cam.role
     assert len(list((tmp_path / "overlay").glob("*.png"))) == 6
+    # A mesh that fails half-way leaves nothing at --out (the recording is made beside it and renamed once whole).
+    import shutil
+
+    broken = tmp_path / "face-broken"
+    shutil.copytree(face, broken)
+    meshes = sorted((broken / "groundtruth" / "mesh").glob("*.ply"))
+    meshes[-1].write_bytes(meshes[-1].read_bytes()[:200])
+    proc = calibrate("render-synthetic", "--recording", broken, "--calibration", tmp_path / "cal.yaml", "--out",
+                     tmp_path / "rendered-broken")
+    assert proc.returncode == 1 and meshes[-1].name in proc.stderr, proc.stderr
+    assert not (tmp_path / "rendered-broken").exists() and not (tmp_path / "rendered-broken.partial").exists()
+    proc = calibrate("render-synthetic", "--recording", face, "--calibration", tmp_path / "cal.yaml", "--out",
+                     tmp_path / "rendered")
+    assert proc.returncode == 1 and "rendered: already exists; refusing to overwrite it" in proc.stderr
 
 
 def test_ply_meshes_round_trip_and_refuse_bad_files(tmp_path):

@@ -116,5 +116,5 @@ def test_rig_flag_defaults_to_eight_cameras():
 def test_calibration_board_needs_a_rig(tmp_path):
     with pytest.raises(ValueError, match="needs capture-rig cameras"):
         SessionConfig(out=tmp_path / "x", calibration_board=True).validate()
-    with pytest.raises(ValueError, match="0..40"):
+    with pytest.raises(ValueError, match="1..40"):
         SessionConfig(out=tmp_path / "x", rig=41).validate()

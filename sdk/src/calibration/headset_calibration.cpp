@@ -53,6 +53,20 @@ HeadsetCalibration HeadsetCalibration::load(const std::filesystem::path& path) {
       if (!std::isfinite(v)) c.fail("T_head_cam", "numbers must be finite");
     }
     if (T[12] != 0 || T[13] != 0 || T[14] != 0 || T[15] != 1) c.fail("T_head_cam", "the last row must be 0 0 0 1");
+    // A rotation: its rows orthonormal (R Rᵀ = I within 1e-6, as the calibration tool's own reader checks) and
+    // its determinant positive (no mirror).
+    for (int i = 0; i < 3; ++i) {
+      for (int j = 0; j < 3; ++j) {
+        double dot = 0;
+        for (int m = 0; m < 3; ++m) dot += T[static_cast<std::size_t>(4 * i + m)] * T[static_cast<std::size_t>(4 * j + m)];
+        if (std::abs(dot - (i == j ? 1.0 : 0.0)) > 1e-6) {
+          c.fail("T_head_cam", "not a rigid transform: the rotation part must be orthonormal");
+        }
+      }
+    }
+    const double det = T[0] * (T[5] * T[10] - T[6] * T[9]) - T[1] * (T[4] * T[10] - T[6] * T[8]) +
+                       T[2] * (T[4] * T[9] - T[5] * T[8]);
+    if (det < 0) c.fail("T_head_cam", "not a rigid transform: the rotation part is a mirror (determinant -1)");
     std::copy(T.begin(), T.end(), cam.T_head_cam.begin());
     const detail::Fields crop = c.map("crop");
     CropBox& b = cam.crop;
