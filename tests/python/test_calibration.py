@@ -394,6 +394,11 @@ def test_cli_errors_name_the_problem(tmp_path):
                            str(tmp_path / "none*.png"), "--board", "chessboard:9x6:0.02"], capture_output=True,
                           text=True)
     assert proc.returncode == 1 and "no file matches" in proc.stderr
+    image = tmp_path / "board.png"
+    __import__("cv2").imwrite(str(image), np.zeros((8, 8), np.uint8))
+    proc = subprocess.run([sys.executable, "-m", "hmdtrack", "calibrate", "intrinsics", "--images", str(image),
+                           "--board", "chessboard:9x6:0.02", "--camera", "mouth"], capture_output=True, text=True)
+    assert proc.returncode == 1 and "--camera picks a camera of a --recording" in proc.stderr, proc.stderr
 
 
 def calibrate(*args):

@@ -204,4 +204,8 @@ def test_the_calibration_sample_names_what_it_cannot_use(tmp_path):
     run = _calibrate_sample("--session", REPO / "tests" / "fixtures" / "sim-real", "--board", "charuco:7x5:0.009:0.007",
                             "--out", tmp_path / "h.yaml")
     assert run.returncode == 1 and "no rig cameras" in run.stderr, run.stderr
+    run = _calibrate_sample("--session", REPO / "tests" / "fixtures" / "sim-calibration", "--out",
+                            tmp_path / "none" / "h.yaml")  # a folder that does not exist: named, no traceback
+    assert run.returncode == 1 and run.stderr.startswith(f"calibrate_headset: {tmp_path / 'none' / 'h.yaml'}: cannot "
+                                                         f"write ("), run.stderr
     assert not (tmp_path / "h.yaml").exists()
