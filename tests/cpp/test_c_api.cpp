@@ -225,7 +225,8 @@ TEST(CApi, BadArgumentsAndFilesGetAStatusAndAMessage) {
   o = one_thread();
   o.calibration = "/nonexistent/headset.yaml";
   EXPECT_EQ(hmdtrack_replay_open(kRecording.c_str(), kModel.c_str(), &o, &replay), HMDTRACK_ERROR);
-  EXPECT_NE(last_error().find("/nonexistent/headset.yaml"), std::string::npos) << last_error();
+  EXPECT_EQ(last_error().rfind("hmdtrack_replay_open: hmdtrack_options.calibration: /nonexistent/headset.yaml", 0), 0u)
+      << last_error();
   o = one_thread();
   o.int8 = 1;  // the default package has one: accepted
   ASSERT_EQ(hmdtrack_replay_open(kRecording.c_str(), kModel.c_str(), &o, &replay), HMDTRACK_OK) << last_error();

@@ -167,7 +167,13 @@ Options read_options(const hmdtrack_options* o) {
   }
   out.encoder.int8 = o->int8 != 0;
   out.encoder.intra_op_threads = o->intra_op_threads;
-  if (o->calibration != nullptr) out.crops = hmdtrack::HeadsetCalibration::load(o->calibration).crops();
+  if (o->calibration != nullptr) {
+    try {
+      out.crops = hmdtrack::HeadsetCalibration::load(o->calibration).crops();
+    } catch (const hmdtrack::Error& e) {  // the file's own error (HMDTRACK_ERROR), said to be the option's
+      throw hmdtrack::Error(std::string("hmdtrack_options.calibration: ") + e.what());
+    }
+  }
   out.min_confidence = o->min_confidence;
   out.inference_cpu = o->inference_cpu;
   out.lossless = o->lossless != 0;
