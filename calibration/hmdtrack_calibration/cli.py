@@ -228,10 +228,12 @@ def _refuse_implausible(session, result) -> None:
             problems.append(f"{role}: {offset_mm:.1f} mm and {offset_deg:.1f}° from its design pose (sensor.yaml "
                             f"T_BS; above {IMPLAUSIBLE_OFFSET_MM:g} mm or {IMPLAUSIBLE_OFFSET_DEG:g}°)")
     if problems:
+        first = ("the board (--board, its square and marker sizes), that the rig file's frame is the head poses' frame"
+                 if result.method == "board" else
+                 "the landmarks file (its cameras, pixels and head-frame points), that the head poses match it")
         raise CalibrationError("the calibration does not fit the recording, so nothing was written: "
-                               + "; ".join(problems) + ". Check the board (--board, its square and marker sizes), "
-                               "that the rig file's frame is the head poses' frame, and the headset cameras' "
-                               "intrinsics (--intrinsics)")
+                               + "; ".join(problems) + f". Check {first}, and the headset cameras' intrinsics "
+                               "(--intrinsics)")
 
 
 def _extrinsics(args) -> int:
