@@ -103,12 +103,15 @@ def _per_view(out, session, result, roles) -> str:
                 by_k.setdefault(o.instant, []).append(o.residual[o.inlier])
         ks = sorted(by_k)
         rms = [np.sqrt(np.mean(np.sum(np.concatenate(by_k[k]) ** 2, 1))) for k in ks]
-        ax.bar(ks, rms, color="tab:blue", label="used")
+        if ks:
+            ax.bar(ks, rms, color="tab:blue", label="used")
         rej = result.cameras[cam].views_rejected if cam in result.cameras else {}
-        if rej:
-            ax.bar(sorted(rej), [max(rms, default=1) * 0.2] * len(rej), color="tab:red", label="rejected")
+        if rej:  # a rejected view has no residual: marked on the axis, not drawn as a bar of some height
+            ax.plot(sorted(rej), [0] * len(rej), "x", color="tab:red", clip_on=False, label="rejected (no residual)")
+        ax.set_ylim(bottom=0)
         ax.set_ylabel(f"{cam}\nRMS (px)")
-        ax.legend(loc="upper right", fontsize=7)
+        if ks or rej:
+            ax.legend(loc="best", fontsize=7)
     axes[-1, 0].set_xlabel("instant")
     return _save(fig, out, "residuals_per_view.png")
 
