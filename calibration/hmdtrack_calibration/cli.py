@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import glob
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -290,10 +289,8 @@ def _extrinsics(args) -> int:
         from .report import write_report
 
         write_report(args.report, session, cal, result)
-    if args.out:  # last, beside its place and renamed: a file at --out is a whole calibration
-        partial = args.out.with_name(args.out.name + ".partial")
-        write_headset_calibration(partial, cal)
-        os.replace(partial, args.out)
+    if args.out:  # last: a refused report or poses leave no calibration behind
+        write_headset_calibration(args.out, cal)
     if args.json:
         print(json.dumps(doc))
     else:

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from hmdtrack.files import write_text_whole
 
 from .errors import CalibrationError
 from .geometry import CameraModel, inv
@@ -147,7 +148,7 @@ def write_headset_calibration(path: str | Path, cal: HeadsetCalibration) -> None
            "T_rig_head": _fmt(cal.T_rig_head), "cameras": cams}
     text = "# hmdtrack headset calibration (docs/calibration.md); T_A_B maps points from B to A, metres\n"
     text += yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=1000)
-    Path(path).write_text(text, encoding="utf-8")
+    write_text_whole(path, text)  # a file at `path` is a whole calibration
 
 
 def read_headset_calibration(path: str | Path) -> HeadsetCalibration:

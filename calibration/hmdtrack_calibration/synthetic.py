@@ -11,7 +11,6 @@ format, with the source's ground truth (z, expression) carried over for the inst
 
 from __future__ import annotations
 
-import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +18,7 @@ from pathlib import Path
 import cv2
 import hmdtrack
 import numpy as np
+from hmdtrack.files import folder_built_beside
 from hmdtrack.mesh import Mesh, read_ply
 
 from .errors import CalibrationError
@@ -219,45 +219,38 @@ def render_synthetic(args) -> Path:
     target = Path(args.out)
     if target.exists() and not (target.is_dir() and not any(target.iterdir())):
         raise CalibrationError(f"--out {target}: already exists; refusing to overwrite it")
-    partial = target.with_name(target.name + ".partial")
-    shutil.rmtree(partial, ignore_errors=True)  # what a render killed before its cleanup left
-    try:
-        with hmdtrack.RecordingWriter(str(partial), info) as writer:
-            cam_ids = {}
+    with folder_built_beside(target) as partial, hmdtrack.RecordingWriter(str(partial), info) as writer:
+        cam_ids = {}
+        for role in roles:
+            c = cal.cameras[role]
+            ci = hmdtrack.CameraInfo()
+            ci.role = role
+            ci.width, ci.height, ci.rate_hz = c.model.width, c.model.height, rate
+            ci.intrinsics = c.model.intrinsics
+            ci.distortion = [float(v) for v in c.model.dist]
+            ci.T_BS = [float(v) for v in c.T_head_cam.ravel()]
+            cam_ids[role] = writer.add_camera(ci)
+        for k, t, rows in tqdm(jobs, desc="render-synthetic", unit="instant", file=sys.stderr):
+            mesh = read_ply(mesh_dir / f"{t}.ply")
+            rig_views = [RigView.of(cam.model, cam.T_rig_cam, reader.read_image(index[n], rows[n]), mesh)
+                         for n, cam in rig.items() if n in rows]
             for role in roles:
                 c = cal.cameras[role]
-                ci = hmdtrack.CameraInfo()
-                ci.role = role
-                ci.width, ci.height, ci.rate_hz = c.model.width, c.model.height, rate
-                ci.intrinsics = c.model.intrinsics
-                ci.distortion = [float(v) for v in c.model.dist]
-                ci.T_BS = [float(v) for v in c.T_head_cam.ravel()]
-                cam_ids[role] = writer.add_camera(ci)
-            for k, t, rows in tqdm(jobs, desc="render-synthetic", unit="instant", file=sys.stderr):
-                mesh = read_ply(mesh_dir / f"{t}.ply")
-                rig_views = [RigView.of(cam.model, cam.T_rig_cam, reader.read_image(index[n], rows[n]), mesh)
-                             for n, cam in rig.items() if n in rows]
-                for role in roles:
-                    c = cal.cameras[role]
-                    image, valid = render_view(mesh, c.model, T_rig_head[k] @ c.T_head_cam, rig_views)
-                    out = np.clip(np.rint(image), 0, 255).astype(np.uint8)
-                    writer.write_frame(cam_ids[role], t, out)
-                    if overlay_dir and role in headset_index:
-                        _overlay(overlay_dir / f"{role}_{t}.png", reader, headset_index[role], t, tol, out, valid)
-                written.append(t)
-            times = np.array(written, np.int64)
-            for name in ("z", "expression"):
-                if reader.has_groundtruth(f"{name}.csv"):
-                    cols, truth_t, values = reader.read_groundtruth(name)
-                    pick = [int(np.argmin(np.abs(truth_t - t))) for t in times]
-                    ok = [abs(int(truth_t[p]) - int(t)) <= tol for p, t in zip(pick, times)]
-                    sel = [p for p, good in zip(pick, ok) if good]
-                    if sel:
-                        writer.write_groundtruth(name, list(cols), times[np.array(ok)], values[sel])
-        partial.replace(target)  # onto an empty folder too
-    except BaseException:
-        shutil.rmtree(partial, ignore_errors=True)
-        raise
+                image, valid = render_view(mesh, c.model, T_rig_head[k] @ c.T_head_cam, rig_views)
+                out = np.clip(np.rint(image), 0, 255).astype(np.uint8)
+                writer.write_frame(cam_ids[role], t, out)
+                if overlay_dir and role in headset_index:
+                    _overlay(overlay_dir / f"{role}_{t}.png", reader, headset_index[role], t, tol, out, valid)
+            written.append(t)
+        times = np.array(written, np.int64)
+        for name in ("z", "expression"):
+            if reader.has_groundtruth(f"{name}.csv"):
+                cols, truth_t, values = reader.read_groundtruth(name)
+                pick = [int(np.argmin(np.abs(truth_t - t))) for t in times]
+                ok = [abs(int(truth_t[p]) - int(t)) <= tol for p, t in zip(pick, times)]
+                sel = [p for p, good in zip(pick, ok) if good]
+                if sel:
+                    writer.write_groundtruth(name, list(cols), times[np.array(ok)], values[sel])
     print(f"wrote {args.out} ({len(written)} instants x {len(roles)} cameras)", file=sys.stderr)
     return target
 

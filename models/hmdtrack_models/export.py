@@ -6,14 +6,12 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
-import os
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
+from hmdtrack.files import folder_built_beside
 
 from . import package
 from .encoder import ROLES, HeadsetEncoder, session_standardize, without_padding_taps
@@ -234,30 +232,15 @@ def write_package(out: Path, encoder: HeadsetEncoder, A: np.ndarray, b: np.ndarr
                   trained: bool, description: str, int8_calibration: Path | None = None) -> Path:
     """Writes a complete package (with an int8 encoder beside the float one when given a real
     recording to calibrate it on) and checks it with the C++ loader. Whole or not at all: the package is
-    made in a folder of its own beside `out` (`.OUT.partial-XXXXXXXX`) and renamed to it once checked, so that a
-    refused calibration recording or an interrupted export leaves nothing at `out`, and two exports to the same
-    `out` at once do not write into each other's files (the second to finish is refused at the rename). An export
-    killed outright leaves its hidden folder, which no later export reuses."""
+    made in a folder of its own beside `out` and renamed to it once checked (hmdtrack.files.folder_built_beside), so
+    that a refused calibration recording or an interrupted export leaves nothing at `out`, and two exports to the
+    same `out` at once do not write into each other's files (the second to finish is refused at the rename)."""
     out = Path(out)
     if out.exists():
         raise FileExistsError(f"{out}: already exists; refusing to overwrite it (give another --out)")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    partial = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    partial.chmod(0o777 & ~umask)  # mkdtemp's folder is the owner's alone; the package is a folder as mkdir makes
-    try:
+    with folder_built_beside(out) as partial:
         _write_package(partial, encoder, A, b, name=name, trained=trained, description=description,
                        int8_calibration=int8_calibration)
-        try:
-            partial.rename(out)
-        except OSError as e:
-            if out.exists():  # another export got there first (a folder is not renamed onto a non-empty one)
-                raise FileExistsError(f"{out}: already exists; refusing to overwrite it (give another --out)") from e
-            raise
-    except BaseException:
-        shutil.rmtree(partial, ignore_errors=True)
-        raise
     return out
 
 

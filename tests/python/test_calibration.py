@@ -6,6 +6,7 @@ files it reads and writes, and the command line end to end on the bundled calibr
 from __future__ import annotations
 
 import json
+import pathlib
 import subprocess
 import sys
 
@@ -308,7 +309,7 @@ def test_corrupt_rig_files_are_named(tmp_path, text, match):
     assert str(p) in str(e.value)
 
 
-def test_headset_calibration_file_round_trip_and_validation(tmp_path):
+def test_headset_calibration_file_round_trip_and_validation(tmp_path, monkeypatch):
     session, truth, _ = simulated_session(seed=0, instants=2)
     cams = {r: HeadsetCamera(r, session.headset[r], truth[r], Crop(10, 12, 100, 100), np.array([0.01, 0.02, 0.03]),
                              np.array([0.1, 0.2, 0.3]), {"rms": 0.4, "observations": 10}, 5, 1) for r in truth}
@@ -320,6 +321,19 @@ def test_headset_calibration_file_round_trip_and_validation(tmp_path):
         assert back.cameras[r].crop == Crop(10, 12, 100, 100)
         np.testing.assert_allclose(back.cameras[r].sigma_translation_mm, [0.1, 0.2, 0.3])
     text = (tmp_path / "h.yaml").read_text()
+    # Written beside its place and renamed: a write that fails half-way (a full disk) leaves the file as it was,
+    # and no partial file.
+    real_write = pathlib.Path.write_text
+
+    def half_then_full(self, data, *args, **kwargs):
+        real_write(self, data[:len(data) // 2], *args, **kwargs)
+        raise OSError(28, "No space left on device")
+
+    with monkeypatch.context() as m:
+        m.setattr(pathlib.Path, "write_text", half_then_full)
+        with pytest.raises(OSError, match="No space left"):
+            write_headset_calibration(tmp_path / "h.yaml", cal)
+    assert (tmp_path / "h.yaml").read_text() == text and sorted(p.name for p in tmp_path.iterdir()) == ["h.yaml"]
     for old, new, match in [("x: 10", "x: 150", "does not lie inside"), ("flip: none", "flip: sideways", "flip"),
                             ("format: hmdtrack-headset-calibration", "format: other", "format"),
                             ("  mouth:", "  nose:", "not a headset camera role")]:
@@ -504,6 +518,7 @@ def test_render_synthetic_reproduces_the_simulators_synthetic_view(tmp_path):
                      tmp_path / "rendered-broken")
     assert proc.returncode == 1 and meshes[-1].name in proc.stderr, proc.stderr
     assert not (tmp_path / "rendered-broken").exists() and not (tmp_path / "rendered-broken.partial").exists()
+    assert not list(tmp_path.glob(".rendered-broken.partial-*"))  # its build folder is gone too
     proc = calibrate("render-synthetic", "--recording", face, "--calibration", tmp_path / "cal.yaml", "--out",
                      tmp_path / "rendered")
     assert proc.returncode == 1 and "rendered: already exists; refusing to overwrite it" in proc.stderr
