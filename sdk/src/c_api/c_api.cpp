@@ -528,13 +528,11 @@ hmdtrack_status hmdtrack_live_stop(hmdtrack_live* live) {
 
 void hmdtrack_live_destroy(hmdtrack_live* live) {
   if (live == nullptr) return;
-  if (t_delivering == live) {  // refused, nothing freed: hmdtrack_last_error() says why
-    guarded(__func__, [&] {
-      not_from_own_callback(live);
-      return HMDTRACK_OK;
-    });
-    return;
-  }
+  const hmdtrack_status allowed = guarded(__func__, [&] {
+    not_from_own_callback(live);
+    return HMDTRACK_OK;
+  });
+  if (allowed != HMDTRACK_OK) return;  // refused, nothing freed: hmdtrack_last_error() says why
   try {
     live->tracker->stop();
   } catch (...) {

@@ -187,7 +187,6 @@ struct LiveTracker::Impl {
   std::thread inference;
   // The pipeline thread's id once it runs: the callback and the sinks run on it, and it cannot wait for itself.
   std::atomic<std::thread::id> pipeline_id{};
-  std::atomic<bool> started{false};  // start() succeeded
   std::atomic<bool> stopped{false};  // stop() was called: a tracker starts once
   std::atomic<bool> finished{false};
   std::atomic<bool> new_session{false};  // reset_session(): the inference thread resets before its next run
@@ -461,13 +460,14 @@ LiveTracker::~LiveTracker() {
   stop();
 }
 
-// The pipeline thread reads both without a lock: they are set before start(), once.
+// The pipeline thread reads both without a lock: they are set before start() (its thread runs once started),
+// from the thread that starts and stops the tracker.
 void LiveTracker::on_result(std::function<void(const LiveResult&)> callback) {
-  if (impl_->started || impl_->stopped) throw Error("LiveTracker: on_result() is set before start()");
+  if (impl_->pipeline.joinable() || impl_->stopped) throw Error("LiveTracker: on_result() is set before start()");
   impl_->callback = std::move(callback);
 }
 void LiveTracker::add_sink(std::shared_ptr<ResultSink> sink) {
-  if (impl_->started || impl_->stopped) throw Error("LiveTracker: add_sink() is called before start()");
+  if (impl_->pipeline.joinable() || impl_->stopped) throw Error("LiveTracker: add_sink() is called before start()");
   impl_->sinks.push_back(std::move(sink));
 }
 
@@ -515,7 +515,6 @@ void LiveTracker::start() {
     d.capture.push(std::move(frame));
     d.bell.ring();
   });
-  d.started = true;
 }
 
 void LiveTracker::stop() {
