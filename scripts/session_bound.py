@@ -134,6 +134,7 @@ def main() -> None:
     if args.parameters or args.unread or args.referenced:
         training = [ground_truth(p, "expression") for p in args.train]
         held = np.concatenate(training).mean(axis=0)
+        medians = np.mean([np.median(e, axis=0) for e in training], axis=0) if args.median else None
         for p in args.recording:
             expression = ground_truth(p, "expression")
             if args.referenced:
@@ -141,7 +142,6 @@ def main() -> None:
                 ref = referenced_bounds(expression, held, args.referenced, args.unread)
                 report[p].update({f"{k}{unread}": round(v, 4) for k, v in ref.items()})
                 if args.median:
-                    medians = np.mean([np.median(e, axis=0) for e in training], axis=0)
                     ref = referenced_bounds(expression, medians, args.referenced, args.unread, running_median)
                     report[p][f"causal_referenced_median{unread}"] = round(ref["causal_referenced"], 4)
             if args.unread and not args.referenced:

@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import Error, HeadsetCalibration, LiveTracker, ModelPackage, onnxruntime_version, version
+from . import ROLES, Error, HeadsetCalibration, LiveTracker, ModelPackage, onnxruntime_version, version
 from .dispatch import results
 
 PREVIEW_DIMS = 4  # z values shown per row by `run`
@@ -126,7 +126,7 @@ def _run(args: argparse.Namespace) -> int:
               file=sys.stderr)
     if args.calibration is not None:
         cropped = HeadsetCalibration.load(str(args.calibration)).crops
-        uncropped = [r for r in ("mouth", "eye_left", "eye_right") if r not in cropped]
+        uncropped = [r for r in ROLES if r not in cropped]
         print(f"crop boxes from {args.calibration}: {', '.join(cropped)}"
               + (f" ({', '.join(uncropped)}: the whole image; the file has no box for it)" if uncropped else ""),
               file=sys.stderr)
